@@ -1,0 +1,47 @@
+//! Wire types of coopsim: one JSON contract for the CLI, the server and the browser.
+//!
+//! * [`scenario`]: scenario format v1 (input), with [`parse_scenario`] and structural
+//!   validation ([`Scenario::validate`]) that names the offending field as a JSON pointer.
+//! * [`result`]: the result of one simulation run (summary, prediction, series).
+//!
+//! All quantities are SI (m, rad, kg, N, N m, s). Quaternions are always objects
+//! `{"w", "x", "y", "z"}` (Hamilton convention), poses are `{"position", "orientation"}`,
+//! twists and wrenches are 6-vectors `[linear; angular]` in world axes.
+
+pub mod error;
+pub mod result;
+pub mod scenario;
+
+pub use error::{FieldError, ValidationErrors};
+pub use result::*;
+pub use scenario::*;
+
+/// Parses a scenario from JSON text.
+///
+/// Accepts either a bare v1 scenario or a reference-fixture wrapper
+/// `{"scenario": <v1 scenario>, "expected": ...}` (the `expected` part is ignored).
+/// Deserialisation errors carry the JSON pointer of the field that failed.
+/// The structural checks of [`Scenario::validate`] are run as well.
+pub fn parse_scenario(json: &str) -> Result<Scenario, ValidationErrors> {
+    let value: serde_json::Value = serde_json::from_str(json)
+        .map_err(|e| ValidationErrors::one(FieldError::new("", format!("invalid JSON: {e}"))))?;
+    scenario_from_value(value)
+}
+
+/// Same as [`parse_scenario`], from an already parsed JSON value.
+pub fn scenario_from_value(value: serde_json::Value) -> Result<Scenario, ValidationErrors> {
+    let (value, prefix) = match value {
+        serde_json::Value::Object(mut map)
+            if map.contains_key("scenario") && !map.contains_key("arms") =>
+        {
+            (map.remove("scenario").unwrap_or_default(), "/scenario")
+        }
+        other => (other, ""),
+    };
+    let scenario: Scenario = serde_path_to_error::deserialize(value).map_err(|e| {
+        let pointer = format!("{prefix}{}", error::pointer_from_path(e.path()));
+        ValidationErrors::one(FieldError::new(pointer, e.into_inner().to_string()))
+    })?;
+    scenario.validate()?;
+    Ok(scenario)
+}

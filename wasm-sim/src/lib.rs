@@ -1,0 +1,3 @@
+//! coopsim simulation core.
+pub mod robot;
+pub mod spatial;
