@@ -197,13 +197,20 @@ impl Simulation {
             && ff.mode == ForceFeedbackMode::Sampled
         {
             let mult = ff.sampled_multipliers(s.sim.dt);
-            for (i, m) in mult.iter().enumerate() {
-                if m.abs() >= 1.0 {
-                    warnings.push(format!(
-                        "sampled force loop is unstable in component {i}: K_f = {} gives a loop multiplier {m:.3} (|.| >= 1); without low-pass every eigenvalue of K_f must be below 1",
-                        ff.kf[i]
-                    ));
-                }
+            let bad: Vec<String> = (0..6)
+                .filter(|&i| mult[i].abs() >= 1.0)
+                .map(|i| {
+                    format!(
+                        "component {i}: K_f = {}, multiplier {:.3}",
+                        ff.kf[i], mult[i]
+                    )
+                })
+                .collect();
+            if !bad.is_empty() {
+                warnings.push(format!(
+                    "the sampled internal-force loop is unstable ({}): its per-period multiplier 1 - a (1 + K_f) must lie in (-1, 1); without low-pass (a = 1) every eigenvalue of K_f must be below 1",
+                    bad.join("; ")
+                ));
             }
         }
         let x0 = State {
@@ -391,17 +398,25 @@ impl Simulation {
                         saturated_steps as f64 * self.dt
                     ));
                 } else if self.controller.saturation.is_none() {
-                    for i in 0..2 {
-                        if let Some(lim) = &self.model.arms[i].torque_limits {
-                            for j in 0..6 {
-                                if max_tau[6 * i + j] > lim[j] {
-                                    warnings.push(format!(
-                                        "arm {} joint {}: max |tau| = {:.2} N m exceeds the reference limit {:.1} N m (set controller.torque_saturation to clamp)",
-                                        i + 1, j + 1, max_tau[6 * i + j], lim[j]
-                                    ));
-                                }
-                            }
-                        }
+                    let over: Vec<String> = (0..12)
+                        .filter_map(|k| {
+                            let lim = self.model.arms[k / 6].torque_limits?[k % 6];
+                            (max_tau[k] > lim).then(|| {
+                                format!(
+                                    "arm {} joint {}: {:.2} > {:.1}",
+                                    k / 6 + 1,
+                                    k % 6 + 1,
+                                    max_tau[k],
+                                    lim
+                                )
+                            })
+                        })
+                        .collect();
+                    if !over.is_empty() {
+                        warnings.push(format!(
+                            "max |tau| exceeds the reference torque limits [N m] ({}); set controller.torque_saturation to clamp",
+                            over.join("; ")
+                        ));
                     }
                 }
                 observer.progress(duration, duration);
