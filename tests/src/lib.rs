@@ -43,3 +43,58 @@ pub fn assert_close(what: &str, actual: &[f64], expected: &[f64], abs_tol: f64, 
         }
     }
 }
+
+/// A deterministic pseudo-random stream for property tests (SplitMix64).
+pub struct TestRng(u64);
+
+impl TestRng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    /// Uniform in [lo, hi).
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        lo + (hi - lo) * ((z >> 11) as f64 / (1u64 << 53) as f64)
+    }
+    pub fn vec3(&mut self, r: f64) -> coopsim_sim::spatial::Vec3 {
+        coopsim_sim::spatial::Vec3::new(
+            self.uniform(-r, r),
+            self.uniform(-r, r),
+            self.uniform(-r, r),
+        )
+    }
+    /// A random unit quaternion (any sign).
+    pub fn quat(&mut self) -> coopsim_sim::spatial::Quat {
+        loop {
+            let q = coopsim_sim::spatial::Quat::new(
+                self.uniform(-1.0, 1.0),
+                self.uniform(-1.0, 1.0),
+                self.uniform(-1.0, 1.0),
+                self.uniform(-1.0, 1.0),
+            );
+            let n = q.norm();
+            if n > 0.1 && n < 1.0 {
+                return q / n;
+            }
+        }
+    }
+}
+
+/// Runs a scenario to completion.
+pub fn run(s: &coopsim_api::Scenario) -> coopsim_api::SimResult {
+    coopsim_sim::Simulation::new(s)
+        .expect("scenario compiles")
+        .run(&mut coopsim_sim::NoObserver)
+        .expect("scenario runs")
+}
+
+/// The scenario of a built-in preset.
+pub fn preset(name: &str) -> coopsim_api::Scenario {
+    coopsim_sim::presets::preset(name)
+        .expect("preset exists")
+        .scenario
+}

@@ -14,10 +14,10 @@
 //! by its Schur complement on h, `A = J M^-1 J^T + W^T M_o^-1 W` (12x12, Cholesky).
 //! J is never inverted: the solve stays valid through single-arm singularities.
 
+use crate::cholesky::Cholesky;
 use crate::grasp::Grasp;
 use crate::robot::*;
 use crate::spatial::*;
-use nalgebra::Cholesky;
 
 /// The held object.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -183,10 +183,10 @@ pub struct SingularChain;
 
 /// The factorised KKT system at one state; solving it for several torques is cheap.
 pub struct ChainFactor {
-    chol_m: [Cholesky<f64, nalgebra::Const<6>>; 2],
+    chol_m: [Cholesky<6>; 2],
     /// `M_i^-1 J_i^T`.
     minv_jt: [Mat6; 2],
-    chol_a: Cholesky<f64, nalgebra::Const<12>>,
+    chol_a: Cholesky<12>,
     /// `-W^T M_o^-1 (g_o + C_o v_o) ... ` part of the right-hand side independent of tau.
     rhs_const: Vec12,
     /// `M_o^-1 b_o` with `b_o = -(g_o + C_o v_o)`.
@@ -202,40 +202,41 @@ impl ChainFactor {
     pub fn new(model: &ChainModel, qd: &Vec12, data: &ChainData) -> Result<Self, SingularChain> {
         let qds = halves(qd);
         let chol_m = [
-            Cholesky::new(data.mass[0]).ok_or(SingularChain)?,
-            Cholesky::new(data.mass[1]).ok_or(SingularChain)?,
+            Cholesky::new(&data.mass[0]).ok_or(SingularChain)?,
+            Cholesky::new(&data.mass[1]).ok_or(SingularChain)?,
         ];
         let minv_jt = [
-            chol_m[0].solve(&data.kin[0].jacobian.transpose()),
-            chol_m[1].solve(&data.kin[1].jacobian.transpose()),
+            chol_m[0].solve_matrix(&data.kin[0].jacobian.transpose()),
+            chol_m[1].solve_matrix(&data.kin[1].jacobian.transpose()),
         ];
         let obj = &model.object;
         let r_o = data.object.rot;
         let mo_inv_lin = 1.0 / obj.mass;
         let mo_inv_ang = r_o * obj.inertia_inv * r_o.transpose();
         let inertia_w = r_o * obj.inertia * r_o.transpose();
-        // W^T (12x6), then A = blockdiag(J M^-1 J^T) + W^T M_o^-1 W.
-        let mut wt = Mat12x6::zeros();
-        for k in 0..6 {
-            let mut e = Vec6::zeros();
-            e[k] = 1.0;
-            wt.set_column(k, &data.grasp.w_t(&e));
+        // A = blockdiag(J_i M_i^-1 J_i^T) + W^T M_o^-1 W, with the object block written out:
+        // G_i^T M_o^-1 G_j = [[a I - S_i B S_j, -S_i B], [B S_j, B]], M_o^-1 = diag(a I, B).
+        let mut a = Mat12::zeros();
+        let s = [skew(&data.grasp.r[0]), skew(&data.grasp.r[1])];
+        let b_s = [mo_inv_ang * s[0], mo_inv_ang * s[1]];
+        for i in 0..2 {
+            let s_b = s[i] * mo_inv_ang;
+            for j in 0..2 {
+                let (r, c) = (6 * i, 6 * j);
+                let top_left = Mat3::from_diagonal_element(mo_inv_lin) - s[i] * b_s[j];
+                a.fixed_view_mut::<3, 3>(r, c).copy_from(&top_left);
+                a.fixed_view_mut::<3, 3>(r, c + 3).copy_from(&(-s_b));
+                a.fixed_view_mut::<3, 3>(r + 3, c).copy_from(&b_s[j]);
+                a.fixed_view_mut::<3, 3>(r + 3, c + 3)
+                    .copy_from(&mo_inv_ang);
+            }
         }
-        let mut mo_inv_w = nalgebra::SMatrix::<f64, 6, 12>::zeros();
-        let w = wt.transpose();
-        mo_inv_w
-            .fixed_view_mut::<3, 12>(0, 0)
-            .copy_from(&(w.fixed_view::<3, 12>(0, 0) * mo_inv_lin));
-        mo_inv_w
-            .fixed_view_mut::<3, 12>(3, 0)
-            .copy_from(&(mo_inv_ang * w.fixed_view::<3, 12>(3, 0)));
-        let mut a = wt * mo_inv_w;
         for i in 0..2 {
             let block = data.kin[i].jacobian * minv_jt[i];
             let mut view = a.fixed_view_mut::<6, 6>(6 * i, 6 * i);
             view += block;
         }
-        let chol_a = Cholesky::new(a).ok_or(SingularChain)?;
+        let chol_a = Cholesky::new(&a).ok_or(SingularChain)?;
         // Object side: b_o = -(g_o + C_o v_o), g_o = [-m g; 0], C_o v_o = [0; w x (I w)].
         let omega = ang(&data.v_o);
         let b_o = -vec6(
@@ -258,7 +259,7 @@ impl ChainFactor {
             let mut g2 = gamma.fixed_rows_mut::<6>(6);
             g2 -= stab;
         }
-        let rhs_const = -(wt * mo_inv_bo) - gamma;
+        let rhs_const = -data.grasp.w_t(&mo_inv_bo) - gamma;
         let mut passive = Vec12::zeros();
         for i in 0..2 {
             let f = model.arms[i].friction.component_mul(&qds[i]);
@@ -326,11 +327,11 @@ pub fn project(model: &ChainModel, q: &mut Vec12, qd: &mut Vec12, data: &mut Cha
         let mut minv = Mat12::zeros();
         for i in 0..2 {
             let m = mass_matrix(&model.arms[i], &data.kin[i]);
-            let inv = Cholesky::new(m)?.inverse();
+            let inv = Cholesky::new(&m)?.solve_matrix(&Mat6::identity());
             minv.fixed_view_mut::<6, 6>(6 * i, 6 * i).copy_from(&inv);
         }
         let s = jc * minv * jc.transpose();
-        let lambda = Cholesky::new(s)?.solve(c);
+        let lambda = Cholesky::new(&s)?.solve(c);
         Some(-(minv * jc.transpose() * lambda))
     };
     update_positions(model, q, data);

@@ -22,6 +22,7 @@
 //! ```
 
 pub mod chain;
+pub mod cholesky;
 mod clock;
 pub mod closed_loop;
 pub mod control;

@@ -69,6 +69,38 @@ fn general_grasp(mut s: Scenario) -> Scenario {
     s
 }
 
+/// The cooperative variables (1)-(7) of the scenario's initial configuration.
+fn initial_pose(s: &Scenario) -> crate::taskspace::Cooperative {
+    use crate::robot::{ArmKinematics, ArmModel, forward_kinematics};
+    let tool = |i: usize| {
+        let arm = ArmModel::from_spec(&s.arms[i], i).expect("preset arm is valid");
+        let mut kin = ArmKinematics::default();
+        forward_kinematics(&arm, &Vec6::from_column_slice(&s.arms[i].q0), &mut kin);
+        kin.tool
+    };
+    let (t1, t2) = (tool(0), tool(1));
+    crate::taskspace::cooperative(&t1.pos, &t1.quat(), &t2.pos, &t2.quat())
+        .expect("preset tools are not rotated by pi")
+}
+
+/// Consistent set-points at the initial pose turned by `angle` about `axis`, on the
+/// antipodal quaternion branch: a small perturbation of the {-1, 0} equilibrium.
+fn near_antipodal(mut s: Scenario, angle: f64, axis: Vec3) -> Scenario {
+    s = consistent(s);
+    let c = initial_pose(&s);
+    let turn = Quat::from_parts((angle / 2.0).cos(), axis.normalize() * (angle / 2.0).sin());
+    let q = c.q_a * turn;
+    s.setpoint.p_ad = c.p_a.into();
+    s.setpoint.q_ad = coopsim_api::Quat {
+        w: q.w,
+        x: q.i,
+        y: q.j,
+        z: q.k,
+    };
+    s.sim.quaternion_branch = QuaternionBranch::Antipodal;
+    s
+}
+
 /// All presets, in teaching order.
 pub fn presets() -> Vec<Preset> {
     let b = base();
@@ -167,13 +199,12 @@ pub fn presets() -> Vec<Preset> {
         "The tool frames sit 0.1 m from the object's centre of mass, so W = [G_1 G_2] with G_i = [[I, 0], [S(r_i), I]] and W^+ = 1/2 [G_1^-1; G_2^-1], V = [G_1^-1; -G_2^-1] (SPEC section 4). With inconsistent set-points under law (20) the absolute position is still reached but the absolute orientation is not; the equilibrium is predicted numerically from (61c) and (62c).",
         general_grasp(b.clone()),
     ));
-    let mut s = consistent(b.clone());
-    s.sim.quaternion_branch = QuaternionBranch::Antipodal;
+    let mut s = near_antipodal(b.clone(), 0.05, Vec3::new(1.0, 1.0, 0.0));
     s.sim.duration = 10.0;
     out.push(named(
         "unstable_equilibrium",
         "Escape from the unstable equilibrium {-1, 0}",
-        "The quaternion signs start on the antipodal branch, eta~_i near -1: physically almost at the set-point, but near the equilibrium {-1, 0} of (39) where V = 8 k_pO (53). Any perturbation lowers V below that value (54), so the system cannot return: it leaves, turning the end effectors through a full turn to the stable equilibrium eta~_i = 1, with V decreasing all the way.",
+        "The arms start 0.05 rad from a consistent set-point with the quaternion signs on the antipodal branch, eta~_i near -1: physically almost at rest at the set-point, but next to the equilibrium {-1, 0} of (39) where V = 8 k_pO (53). The perturbation puts V below that value (54), so the system cannot return: it leaves, turning the end effectors through a full turn to the stable equilibrium eta~_i = 1, with V decreasing all the way.",
         s,
     ));
     out
