@@ -20,8 +20,8 @@ pub use scenario::*;
 ///
 /// Accepts either a bare v1 scenario or a reference-fixture wrapper
 /// `{"scenario": <v1 scenario>, "expected": ...}` (the `expected` part is ignored).
-/// Deserialisation errors carry the JSON pointer of the field that failed.
-/// The structural checks of [`Scenario::validate`] are run as well.
+/// Errors carry the JSON pointer of the failing field, relative to the scenario object
+/// (also when it came wrapped). The structural checks of [`Scenario::validate`] are run.
 pub fn parse_scenario(json: &str) -> Result<Scenario, ValidationErrors> {
     let value: serde_json::Value = serde_json::from_str(json)
         .map_err(|e| ValidationErrors::one(FieldError::new("", format!("invalid JSON: {e}"))))?;
@@ -30,16 +30,16 @@ pub fn parse_scenario(json: &str) -> Result<Scenario, ValidationErrors> {
 
 /// Same as [`parse_scenario`], from an already parsed JSON value.
 pub fn scenario_from_value(value: serde_json::Value) -> Result<Scenario, ValidationErrors> {
-    let (value, prefix) = match value {
+    let value = match value {
         serde_json::Value::Object(mut map)
             if map.contains_key("scenario") && !map.contains_key("arms") =>
         {
-            (map.remove("scenario").unwrap_or_default(), "/scenario")
+            map.remove("scenario").unwrap_or_default()
         }
-        other => (other, ""),
+        other => other,
     };
     let scenario: Scenario = serde_path_to_error::deserialize(value).map_err(|e| {
-        let pointer = format!("{prefix}{}", error::pointer_from_path(e.path()));
+        let pointer = error::pointer_from_path(e.path());
         ValidationErrors::one(FieldError::new(pointer, e.into_inner().to_string()))
     })?;
     scenario.validate()?;

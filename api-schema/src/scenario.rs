@@ -10,14 +10,44 @@ use serde::de::{self, MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::fmt;
 
-/// A quaternion `{w, x, y, z}` (Hamilton convention, `w` the scalar part).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// A quaternion `{w, x, y, z}` (Hamilton convention, `w` the scalar part). Only the
+/// object form is accepted: a bare 4-array has no agreed component order.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Quat {
     pub w: f64,
     pub x: f64,
     pub y: f64,
     pub z: f64,
+}
+
+impl<'de> Deserialize<'de> for Quat {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Wxyz {
+            w: f64,
+            x: f64,
+            y: f64,
+            z: f64,
+        }
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Quat;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a quaternion object {\"w\", \"x\", \"y\", \"z\"} (not an array)")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Quat, A::Error> {
+                let q = Wxyz::deserialize(de::value::MapAccessDeserializer::new(map))?;
+                Ok(Quat {
+                    w: q.w,
+                    x: q.x,
+                    y: q.y,
+                    z: q.z,
+                })
+            }
+        }
+        d.deserialize_map(V)
+    }
 }
 
 impl Quat {

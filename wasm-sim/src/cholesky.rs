@@ -29,7 +29,8 @@ impl<const N: usize> Cholesky<N> {
             for k in 0..j {
                 d -= l[j][k] * l[j][k];
             }
-            if !(d > floor) {
+            // Also rejects NaN.
+            if d.is_nan() || d <= floor {
                 return None;
             }
             let djj = d.sqrt();

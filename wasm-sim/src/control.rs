@@ -173,9 +173,10 @@ impl Controller {
         g + data.j_t(&data.grasp.w_pinv(&g_o))
     }
 
-    /// Law (24) (= (20) for Sigma = I) with g_e-hat: `tau = J^T (W^+ W + V Sigma V^+) K_p e
-    /// - K_d qd + g_e-hat`. The force-feedback term `J^T V h_int,c` of (55) is added by
-    /// the closed-loop evaluation, which knows h.
+    /// Law (24) (= (20) for Sigma = I) with g_e-hat:
+    /// `tau = J^T (W^+ W + V Sigma V^+) K_p e - K_d qd + g_e-hat`.
+    /// The force-feedback term `J^T V h_int,c` of (55) is added by the closed-loop
+    /// evaluation, which knows h.
     pub fn action(
         &self,
         model: &ChainModel,

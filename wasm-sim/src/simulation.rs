@@ -23,6 +23,10 @@ pub const GRASP_TOLERANCE: f64 = 1e-6;
 /// rejected as singular: the controller's analysis assumes J nonsingular.
 pub const SINGULARITY_TOLERANCE: f64 = 1e-6;
 
+/// Steps between observer calls: about 0.4 ms of computation, so that a cancellation
+/// takes effect well within 100 ms.
+const OBSERVE_EVERY: u64 = 32;
+
 /// Receives progress; returning `false` cancels the run.
 pub trait Observer {
     fn progress(&mut self, t: f64, duration: f64) -> bool;
@@ -190,7 +194,7 @@ impl Simulation {
             branch: s.sim.quaternion_branch,
             saturation,
         };
-        if k.law == ControlLaw::TaskSpace && k.kd.iter().any(|v| *v == 0.0) {
+        if k.law == ControlLaw::TaskSpace && k.kd.contains(&0.0) {
             warnings.push("some K_d entries are zero: the regulator is not guaranteed to converge (K_d must be positive definite)".into());
         }
         if let Some(ff) = &controller.force_feedback
@@ -222,6 +226,20 @@ impl Simulation {
         let mut data = ChainData::default();
         update_positions(&model, &x0.q, &mut data);
         update_dynamics(&model, &x0.qd, &mut data);
+        for i in 0..2 {
+            let sv = data.kin[i].jacobian.singular_values();
+            let ratio = sv.min() / sv.max();
+            if ratio < SINGULARITY_TOLERANCE {
+                return Err(FieldError::new(
+                    format!("/arms/{i}/q0"),
+                    format!(
+                        "the Jacobian of arm {} is singular at the start (smallest/largest singular value = {ratio:.2e} < {SINGULARITY_TOLERANCE:e})",
+                        i + 1
+                    ),
+                )
+                .into());
+            }
+        }
         let (dp, dr) = (lin(&data.drift).norm(), ang(&data.drift).norm());
         if dp > GRASP_TOLERANCE || dr > GRASP_TOLERANCE {
             return Err(FieldError::new(
@@ -241,20 +259,6 @@ impl Simulation {
                 ),
             )
             .into());
-        }
-        for i in 0..2 {
-            let sv = data.kin[i].jacobian.singular_values();
-            let ratio = sv.min() / sv.max();
-            if ratio < SINGULARITY_TOLERANCE {
-                return Err(FieldError::new(
-                    format!("/arms/{i}/q0"),
-                    format!(
-                        "the Jacobian of arm {} is singular at the start (smallest/largest singular value = {ratio:.2e} < {SINGULARITY_TOLERANCE:e})",
-                        i + 1
-                    ),
-                )
-                .into());
-            }
         }
         cooperative(
             &data.p(0),
@@ -370,7 +374,7 @@ impl Simulation {
                 saturated_steps += 1;
             }
             let last = n == self.steps;
-            if n % self.record_every == 0 || last {
+            if n.is_multiple_of(self.record_every) || last {
                 let sample = self.sample(t, &x, &eval, &data, drift)?;
                 if let Some(prev) = last_v {
                     max_v_increase = max_v_increase.max(sample.lyapunov - prev);
@@ -439,7 +443,7 @@ impl Simulation {
                     warnings,
                 });
             }
-            if n % 256 == 0 && !observer.progress(t, duration) {
+            if n.is_multiple_of(OBSERVE_EVERY) && !observer.progress(t, duration) {
                 return Err(SimError::Cancelled { t });
             }
             let next = self.step(&x, &eval, &cstate, t, &mut data)?;

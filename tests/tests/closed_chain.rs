@@ -1,0 +1,277 @@
+//! The closed-chain dynamics (8), (9), (12): the KKT solve against explicit matrices,
+//! the algebraic force loop, passive energy conservation, drift control, singular arms.
+
+use coopsim_api::{ControlLaw, StabilizationSpec};
+use coopsim_sim::Simulation;
+use coopsim_sim::chain::*;
+use coopsim_sim::spatial::*;
+use coopsim_tests::*;
+
+/// Residual of the KKT equations for O(10) N wrenches and O(10) rad/s^2 accelerations.
+const KKT_TOL: f64 = 1e-10;
+
+/// A state in the transient of a preset: moving, with drift of the order of 1e-12.
+fn moving_state(name: &str, steps: usize) -> (Simulation, Vec12, Vec12) {
+    let sim = Simulation::new(&preset(name)).unwrap();
+    let mut data = ChainData::default();
+    let mut cstate = sim.initial_controller_state(&mut data);
+    let mut x = sim.x0;
+    for n in 0..steps {
+        let t = n as f64 * sim.dt;
+        let eval = sim.evaluate_at(&x, &mut cstate, t, &mut data).unwrap();
+        x = sim.step(&x, &eval, &cstate, t, &mut data).unwrap();
+    }
+    (sim, x.q, x.qd)
+}
+
+/// Checks the three block rows of the KKT system with explicitly built matrices.
+fn check_kkt(model: &ChainModel, q: &Vec12, qd: &Vec12, tau: &Vec12) {
+    let mut data = ChainData::default();
+    update_positions(model, q, &mut data);
+    update_dynamics(model, qd, &mut data);
+    let acc = ChainFactor::new(model, qd, &data)
+        .unwrap()
+        .solve(&data, tau);
+    let g = data.grasp.matrices();
+    let [qdd1, qdd2] = halves(&acc.qdd);
+    let [h1, h2] = halves(&acc.h);
+    let [qd1, qd2] = halves(qd);
+    let [t1, t2] = halves(tau);
+    // (8): M qdd + C qd + F qd + g = tau - J^T h.
+    for (i, (qdd, h, qdi, t)) in [(qdd1, h1, qd1, t1), (qdd2, h2, qd2, t2)]
+        .into_iter()
+        .enumerate()
+    {
+        let lhs = data.mass[i] * qdd + data.bias[i] + model.arms[i].friction.component_mul(&qdi);
+        let rhs = t - data.kin[i].jacobian.transpose() * h;
+        assert_close(
+            &format!("(8) arm {}", i + 1),
+            lhs.as_slice(),
+            rhs.as_slice(),
+            KKT_TOL,
+            1e-12,
+        );
+    }
+    // (9): M_o vo' + C_o v_o + g_o = W h.
+    let r = data.object.rot;
+    let iw = r * model.object.inertia * r.transpose();
+    let w = ang(&data.v_o);
+    let lhs = vec6(
+        &(model.object.mass * lin(&acc.vo_dot) - model.object.mass * model.gravity),
+        &(iw * ang(&acc.vo_dot) + w.cross(&(iw * w))),
+    );
+    assert_close(
+        "(9)",
+        lhs.as_slice(),
+        (g.w * acc.h).as_slice(),
+        KKT_TOL,
+        1e-12,
+    );
+    // (12) differentiated: J qdd + Jdot qd = W^T vo' + [w x (w x r_i); 0] (+ stabilisation).
+    let rate = model.stabilization.baumgarte_rate;
+    for i in 0..2 {
+        let qdd = if i == 0 { qdd1 } else { qdd2 };
+        let a_tool = data.kin[i].jacobian * qdd + data.jdot_qd[i];
+        let mut a_rigid = data.grasp.g_t(i, &acc.vo_dot)
+            + vec6(&w.cross(&w.cross(&data.grasp.r[i])), &Vec3::zeros());
+        if i == 1 {
+            a_rigid -= data.drift_rate * (2.0 * rate) + data.drift * (rate * rate);
+        }
+        assert_close(
+            &format!("(12)'' arm {}", i + 1),
+            a_tool.as_slice(),
+            a_rigid.as_slice(),
+            KKT_TOL,
+            1e-12,
+        );
+    }
+}
+
+#[test]
+fn kkt_solution_satisfies_every_block_equation() {
+    for (name, steps) in [("inconsistent_pd", 50), ("general_grasp", 120)] {
+        let (sim, q, qd) = moving_state(name, steps);
+        assert!(qd.norm() > 1e-3, "the state must be moving");
+        let mut model = sim.model.clone();
+        for arm in &mut model.arms {
+            arm.friction = Vec6::repeat(0.7);
+        }
+        let tau = Vec12::from_fn(|i, _| ((i * 7 % 5) as f64 - 2.0) * 3.0);
+        check_kkt(&model, &q, &qd, &tau);
+    }
+}
+
+#[test]
+fn internal_torques_shift_h_by_exactly_v_x_and_do_not_move_anything() {
+    // The basis of the exact algebraic force loop and of "Sigma, K_f change only h_int".
+    let (sim, q, qd) = moving_state("general_grasp", 80);
+    let mut data = ChainData::default();
+    update_positions(&sim.model, &q, &mut data);
+    update_dynamics(&sim.model, &qd, &mut data);
+    let f = ChainFactor::new(&sim.model, &qd, &data).unwrap();
+    let tau = Vec12::from_fn(|i, _| (i as f64 - 5.0) * 1.5);
+    let base = f.solve(&data, &tau);
+    for k in 0..6 {
+        let mut x = Vec6::zeros();
+        x[k] = 3.0;
+        let shifted = f.solve(&data, &(tau + data.j_t(&data.grasp.v(&x))));
+        assert_close(
+            &format!("qdd, x = e_{k}"),
+            shifted.qdd.as_slice(),
+            base.qdd.as_slice(),
+            KKT_TOL,
+            0.0,
+        );
+        let dh = shifted.h - base.h;
+        assert_close(
+            &format!("h - h0 = V x, x = e_{k}"),
+            dh.as_slice(),
+            data.grasp.v(&x).as_slice(),
+            KKT_TOL,
+            0.0,
+        );
+    }
+}
+
+/// A consistent joint velocity: arm 1 moves with qd1, arm 2 follows the object.
+fn consistent_qd(sim: &Simulation, qd1: Vec6) -> Vec12 {
+    let mut data = ChainData::default();
+    update_positions(&sim.model, &sim.x0.q, &mut data);
+    let v_o = data.grasp.g_inv_t(0, &(data.kin[0].jacobian * qd1));
+    let v2 = data.grasp.g_t(1, &v_o);
+    let qd2 = data.kin[1].jacobian.lu().solve(&v2).unwrap();
+    stack(&qd1, &qd2)
+}
+
+fn passive(
+    gravity: bool,
+    qd1: Vec6,
+    stabilization: Option<StabilizationSpec>,
+) -> coopsim_api::SimResult {
+    let mut s = preset("consistent");
+    s.controller.law = ControlLaw::ZeroTorque;
+    s.sim.duration = 1.0;
+    if !gravity {
+        s.sim.gravity = Some([0.0; 3]);
+    }
+    s.sim.stabilization = stabilization;
+    let sim0 = Simulation::new(&s).unwrap();
+    let qd = consistent_qd(&sim0, qd1);
+    for i in 0..2 {
+        s.arms[i]
+            .qd0
+            .copy_from_slice(&qd.as_slice()[6 * i..6 * i + 6]);
+    }
+    run(&s)
+}
+
+/// RK4 at 1 ms over 1 s of passive motion: the relative energy error stays below this.
+const PASSIVE_ENERGY_TOL: f64 = 1e-7;
+
+#[test]
+fn energy_is_conserved_with_zero_torque_and_no_friction() {
+    for (gravity, qd1) in [
+        (false, Vec6::new(0.3, -0.2, 0.25, 0.5, -0.4, 0.6)),
+        (true, Vec6::zeros()),
+        (true, Vec6::new(0.1, 0.1, -0.1, 0.2, 0.0, -0.3)),
+    ] {
+        let r = passive(gravity, qd1, None);
+        let e = &r.summary.energy;
+        let moved = r
+            .series
+            .iter()
+            .map(|s| {
+                let d: f64 =
+                    s.q.iter()
+                        .zip(&r.series[0].q)
+                        .map(|(a, b)| (a - b).abs())
+                        .sum();
+                d
+            })
+            .fold(0.0, f64::max);
+        assert!(
+            moved > 0.05,
+            "the passive chain must move (gravity {gravity}): {moved}"
+        );
+        let scale = e.initial_total.abs().max(1.0);
+        let rel = (e.final_total - e.initial_total).abs() / scale;
+        assert!(
+            rel < PASSIVE_ENERGY_TOL,
+            "gravity {gravity}: energy {} -> {} (rel {rel:e})",
+            e.initial_total,
+            e.final_total
+        );
+        assert_eq!(e.actuator_work, 0.0);
+    }
+}
+
+#[test]
+fn constraint_drift_stays_bounded_and_projection_removes_it() {
+    let qd1 = Vec6::new(0.3, -0.2, 0.25, 0.5, -0.4, 0.6);
+    let plain = passive(
+        true,
+        qd1,
+        Some(StabilizationSpec {
+            baumgarte_rate: 0.0,
+            projection: false,
+        }),
+    );
+    let baum = passive(true, qd1, None);
+    let proj = passive(
+        true,
+        qd1,
+        Some(StabilizationSpec {
+            baumgarte_rate: 0.0,
+            projection: true,
+        }),
+    );
+    let last = |r: &coopsim_api::SimResult| r.series.last().unwrap().constraint_drift;
+    let (p, b) = (
+        plain.summary.max_constraint_drift,
+        baum.summary.max_constraint_drift,
+    );
+    // Fast passive motion (about 1 rad/s): RK4 at 1 ms lets the grasp drift by ~1e-7 over
+    // 1 s; Baumgarte (omega = 20/s) keeps it several times smaller; projection to 1e-16.
+    assert!(
+        p.position < PASSIVE_DRIFT_BOUND && p.orientation < PASSIVE_DRIFT_BOUND,
+        "{p:?}"
+    );
+    assert!(
+        b.position < p.position / 2.0 && b.orientation < p.orientation / 2.0,
+        "{b:?} vs {p:?}"
+    );
+    assert!(
+        last(&proj).position < 1e-13 && last(&proj).orientation < 1e-13,
+        "{:?}",
+        last(&proj)
+    );
+}
+
+/// Upper bound of the grasp drift in 1 s of fast passive motion without stabilisation
+/// (measured 1.7e-7 m, 6.5e-7 rad).
+const PASSIVE_DRIFT_BOUND: f64 = 1e-6;
+
+#[test]
+fn controlled_runs_keep_the_drift_at_the_initial_rounding_level() {
+    // The reference q0 (12 digits) violates the grasp by ~1e-11; Baumgarte holds it there.
+    for name in ["inconsistent_pd", "general_grasp", "unstable_equilibrium"] {
+        let d = run(&preset(name)).summary.max_constraint_drift;
+        assert!(d.position < 1e-10 && d.orientation < 1e-10, "{name}: {d:?}");
+    }
+}
+
+#[test]
+fn the_chain_solve_stays_valid_at_a_single_arm_singularity() {
+    // Arm 1 at a wrist singularity (q5 = 0: joint axes 4 and 6 align); the KKT solve
+    // must not need J^-1.
+    let (sim, mut q, qd) = moving_state("inconsistent_pd", 10);
+    q[4] = 0.0;
+    let mut data = ChainData::default();
+    update_positions(&sim.model, &q, &mut data);
+    let sv = data.kin[0].jacobian.singular_values();
+    assert!(
+        sv.min() < 1e-12 * sv.max(),
+        "arm 1 must be singular: {sv:?}"
+    );
+    check_kkt(&sim.model, &q, &qd, &Vec12::from_element(1.0));
+}
