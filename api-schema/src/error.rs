@@ -5,6 +5,7 @@ use std::fmt;
 
 /// One problem with one field of an input document.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FieldError {
     /// JSON pointer of the offending field, e.g. `/arms/0/q0`; empty for the whole document.
     pub field: String,
@@ -33,6 +34,7 @@ impl fmt::Display for FieldError {
 
 /// A non-empty list of field errors.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(transparent)]
 pub struct ValidationErrors(pub Vec<FieldError>);
 
@@ -67,7 +69,7 @@ impl From<FieldError> for ValidationErrors {
 }
 
 /// Converts a `serde_path_to_error` path to a JSON pointer.
-pub(crate) fn pointer_from_path(path: &serde_path_to_error::Path) -> String {
+pub fn pointer_from_path(path: &serde_path_to_error::Path) -> String {
     use serde_path_to_error::Segment;
     let mut out = String::new();
     for seg in path.iter() {

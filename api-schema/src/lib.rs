@@ -3,16 +3,19 @@
 //! * [`scenario`]: scenario format v1 (input), with [`parse_scenario`] and structural
 //!   validation ([`Scenario::validate`]) that names the offending field as a JSON pointer.
 //! * [`result`]: the result of one simulation run (summary, prediction, series).
+//! * [`jobs`]: the job service's requests, job views, sweep results and problem details.
 //!
 //! All quantities are SI (m, rad, kg, N, N m, s). Quaternions are always objects
 //! `{"w", "x", "y", "z"}` (Hamilton convention), poses are `{"position", "orientation"}`,
 //! twists and wrenches are 6-vectors `[linear; angular]` in world axes.
 
 pub mod error;
+pub mod jobs;
 pub mod result;
 pub mod scenario;
 
 pub use error::{FieldError, ValidationErrors};
+pub use jobs::*;
 pub use result::*;
 pub use scenario::*;
 

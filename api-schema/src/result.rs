@@ -11,6 +11,7 @@ pub const RESULT_FORMAT: &str = "coopsim-result-v1";
 
 /// The outcome of one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SimResult {
     /// Always [`RESULT_FORMAT`].
     pub format: String,
@@ -27,6 +28,7 @@ pub struct SimResult {
 
 /// Summary quantities of the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Summary {
     /// State at t = duration.
     #[serde(rename = "final")]
@@ -52,6 +54,7 @@ pub struct Summary {
 
 /// The state at the end of the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FinalState {
     /// Time [s].
     pub t: f64,
@@ -83,6 +86,7 @@ pub struct FinalState {
 
 /// How the prediction was obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum PredictionMethod {
     /// Closed form (33), (37)-(38), (26)/(58): virtual sticks, perfect gravity compensation.
@@ -93,6 +97,7 @@ pub enum PredictionMethod {
 
 /// The paper's steady state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Prediction {
     pub method: PredictionMethod,
     /// Predicted [e_1, e_2] (eq. 21) [m, -].
@@ -106,6 +111,7 @@ pub struct Prediction {
 /// Closed-chain constraint violation: pose of tool 2 against the pose the rigid grasp
 /// implies from arm 1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Drift {
     /// Position error [m].
     pub position: f64,
@@ -115,6 +121,7 @@ pub struct Drift {
 
 /// Energy bookkeeping (the potential energy is relative to z = 0 of the world).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct EnergyReport {
     /// Kinetic + potential energy of arms and object at t = 0 [J].
     pub initial_total: f64,
@@ -132,6 +139,7 @@ pub struct EnergyReport {
 
 /// One recorded sample.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Sample {
     /// Time [s].
     pub t: f64,

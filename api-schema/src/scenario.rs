@@ -13,6 +13,7 @@ use std::fmt;
 /// A quaternion `{w, x, y, z}` (Hamilton convention, `w` the scalar part). Only the
 /// object form is accepted: a bare 4-array has no agreed component order.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Quat {
     pub w: f64,
     pub x: f64,
@@ -72,6 +73,7 @@ pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-6;
 
 /// A rigid pose: position [m] and orientation (unit quaternion) of a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Pose {
     pub position: [f64; 3],
@@ -87,6 +89,7 @@ impl Pose {
 
 /// The whole scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -103,6 +106,7 @@ pub struct Scenario {
 
 /// One arm: its kinematic/dynamic model, where it stands and where its tool is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ArmSpec {
     /// `"puma560"` or an inline robot shaped like `puma560.json`.
@@ -121,6 +125,7 @@ pub struct ArmSpec {
 
 /// A built-in robot name or an inline robot description.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema), serde(untagged))]
 pub enum ArmModelSpec {
     Builtin(String),
     Inline(Box<RobotSpec>),
@@ -158,6 +163,7 @@ impl<'de> Deserialize<'de> for ArmModelSpec {
 /// A serial revolute chain in standard DH convention with link inertial parameters
 /// (the shape of `puma560.json`; documentation-only keys of that file are ignored).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
@@ -169,6 +175,7 @@ pub struct RobotSpec {
 
 /// Standard DH joint: `T_{j-1,j} = Rz(q_j + offset) Tz(d) Tx(a) Rx(alpha)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct JointSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub index: Option<u32>,
@@ -189,6 +196,7 @@ fn revolute() -> String {
 
 /// Inertial parameters of link j (fixed to DH frame j).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LinkSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub index: Option<u32>,
@@ -202,6 +210,7 @@ pub struct LinkSpec {
 
 /// Joint torque limits [N m], used for warnings and optional saturation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TorqueLimits {
     pub values: Vec<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -210,6 +219,7 @@ pub struct TorqueLimits {
 
 /// The held object; its frame origin is its centre of mass (the paper's object point).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ObjectSpec {
     /// Mass [kg].
@@ -222,6 +232,7 @@ pub struct ObjectSpec {
 
 /// Which control law drives the joints.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ControlLaw {
     /// Laws (20), (24), (55)-(56), (60) depending on sigma, force feedback and gravity compensation.
@@ -232,6 +243,7 @@ pub enum ControlLaw {
 
 /// Controller parameters (the same gains for both arms).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {
     pub law: ControlLaw,
@@ -258,6 +270,7 @@ fn is_false(b: &bool) -> bool {
 
 /// How the internal-force loop (55)-(56) is closed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ForceFeedbackMode {
     /// Exact solution of the instantaneous (algebraic) loop under the rigid grasp.
@@ -268,6 +281,7 @@ pub enum ForceFeedbackMode {
 
 /// Internal-force feedback parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ForceFeedbackSpec {
     /// Diagonal of K_f (dimensionless).
@@ -282,6 +296,7 @@ pub struct ForceFeedbackSpec {
 
 /// Force sensor model of the sampled loop.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct SensorSpec {
     /// Standard deviation of the Gaussian noise on each h_int component [N, N m].
@@ -297,6 +312,7 @@ pub struct SensorSpec {
 
 /// Gravity compensation g_e (20) or its estimate g_e-hat (60).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct GravityCompensationSpec {
     pub enabled: bool,
@@ -309,6 +325,7 @@ pub struct GravityCompensationSpec {
 
 /// Cooperative set-points (14)-(19).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct SetpointSpec {
     /// Desired absolute position [m].
@@ -323,6 +340,7 @@ pub struct SetpointSpec {
 
 /// Time integration scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Integrator {
     /// Classical fourth-order Runge-Kutta (the reference).
@@ -335,6 +353,7 @@ pub enum Integrator {
 
 /// Initial sign of the end-effector quaternions (SPEC §6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum QuaternionBranch {
     /// eta~_i >= 0 at t = 0.
@@ -345,6 +364,7 @@ pub enum QuaternionBranch {
 
 /// Constraint stabilisation of the closed chain (extension).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct StabilizationSpec {
     /// Baumgarte rate omega [1/s]: c'' + 2 omega c' + omega^2 c = 0; 0 disables.
@@ -374,6 +394,7 @@ impl Default for StabilizationSpec {
 
 /// Simulation settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct SimSpec {
     /// Integration step [s].

@@ -4,6 +4,8 @@
 //!   fixture `{"scenario": ..., "expected": ...}`) and write the result JSON.
 //! * `coopsim run --preset NAME`: run a built-in preset.
 //! * `coopsim presets [NAME]`: list the presets, or print one preset's scenario JSON.
+//! * `coopsim serve [--addr A] [--db PATH] [--workers N] ...`: the REST job service with
+//!   the browser page (see the README and `/docs`).
 //!
 //! Exit codes: 0 success, 1 simulation failure, 2 invalid input or usage.
 
@@ -50,6 +52,127 @@ enum Command {
         /// Preset to print.
         name: Option<String>,
     },
+    /// Serve the REST job API (/v1, docs at /docs) and the browser page (/).
+    Serve(ServeArgs),
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "COOPSIM_ADDR", default_value = "127.0.0.1:8080")]
+    addr: std::net::SocketAddr,
+    /// SQLite database file (created if missing).
+    #[arg(long, env = "COOPSIM_DB", default_value = "coopsim.db")]
+    db: PathBuf,
+    /// Simulations running at once (default: the number of cores).
+    #[arg(long, env = "COOPSIM_WORKERS")]
+    workers: Option<usize>,
+    /// Queued jobs before submissions are refused with 429.
+    #[arg(long, env = "COOPSIM_QUEUE_LIMIT", default_value_t = 1000)]
+    queue_limit: usize,
+    /// Largest request body in bytes.
+    #[arg(long, env = "COOPSIM_MAX_BODY_BYTES", default_value_t = 4 << 20)]
+    max_body_bytes: usize,
+    /// Integration steps allowed per job (all runs of a sweep together).
+    #[arg(long, env = "COOPSIM_MAX_JOB_STEPS", default_value_t = 1_000_000_000)]
+    max_job_steps: u64,
+    /// Runs allowed per sweep.
+    #[arg(long, env = "COOPSIM_MAX_SWEEP_RUNS", default_value_t = 4096)]
+    max_sweep_runs: usize,
+    /// Jobs kept in the database; beyond it the oldest finished ones are deleted.
+    #[arg(long, env = "COOPSIM_MAX_STORED_JOBS", default_value_t = 10_000)]
+    max_stored_jobs: u64,
+    /// Directory of the browser page (default: web/ of the source tree when built).
+    #[arg(long, env = "COOPSIM_WEB_DIR")]
+    web_dir: Option<PathBuf>,
+}
+
+fn serve(args: ServeArgs) -> Result<(), Failure> {
+    use tracing_subscriber::EnvFilter;
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_env("COOPSIM_LOG")
+                .unwrap_or_else(|_| EnvFilter::new("info,tower_http=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let bad = |field: &str, why: &str| invalid(format!("--{field}: {why}"));
+    if args.workers == Some(0) {
+        return Err(bad("workers", "must be at least 1"));
+    }
+    if args.queue_limit == 0 {
+        return Err(bad("queue-limit", "must be at least 1"));
+    }
+    if args.max_sweep_runs == 0 {
+        return Err(bad("max-sweep-runs", "must be at least 1"));
+    }
+    if let Some(dir) = &args.web_dir
+        && !dir.join("index.html").exists()
+    {
+        return Err(bad(
+            "web-dir",
+            &format!("{} has no index.html", dir.display()),
+        ));
+    }
+    let defaults = coopsim_server::ServeConfig::default();
+    let config = coopsim_server::ServeConfig {
+        addr: args.addr,
+        db: args.db,
+        limits: coopsim_server::jobs::Limits {
+            workers: args.workers.unwrap_or(defaults.limits.workers),
+            queue_limit: args.queue_limit,
+            max_job_steps: args.max_job_steps,
+            max_sweep_runs: args.max_sweep_runs,
+            max_stored_jobs: args.max_stored_jobs,
+        },
+        max_body_bytes: args.max_body_bytes,
+        web_dir: args.web_dir.or(defaults.web_dir),
+        shutdown_grace: defaults.shutdown_grace,
+    };
+    if config.web_dir.is_none() {
+        tracing::warn!("no web page directory (web/index.html not found): serving the API only");
+    }
+    let rt = tokio::runtime::Runtime::new().map_err(|e| Failure {
+        message: format!("cannot start the runtime: {e}"),
+        code: 1,
+    })?;
+    rt.block_on(async move {
+        let server = coopsim_server::Server::start(config)
+            .await
+            .map_err(|e| Failure {
+                message: e,
+                code: 1,
+            })?;
+        eprintln!(
+            "coopsim serving on http://{} (API docs at http://{}/docs)",
+            server.addr, server.addr
+        );
+        shutdown_signal().await;
+        tracing::info!("shutting down: running jobs are re-queued");
+        server.shutdown().await;
+        Ok(())
+    })
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
 }
 
 /// A failure with its exit code.
@@ -157,6 +280,7 @@ fn main() -> ExitCode {
             summary_only,
         } => run(scenario, preset, out, pretty, summary_only),
         Command::Presets { name } => list_presets(name),
+        Command::Serve(args) => serve(args),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,

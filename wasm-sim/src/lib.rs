@@ -28,11 +28,14 @@ pub mod closed_loop;
 pub mod control;
 pub mod equilibrium;
 pub mod grasp;
+#[cfg(feature = "plot")]
+pub mod plot;
 pub mod presets;
 pub mod rng;
 pub mod robot;
 pub mod simulation;
 pub mod spatial;
+pub mod sweep;
 pub mod taskspace;
 
 pub use simulation::{NoObserver, Observer, RunError, Simulation, run_json};

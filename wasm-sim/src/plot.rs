@@ -1,0 +1,344 @@
+//! Plots of a run, generic over the plotters drawing backend: SVG on the server,
+//! an HTML canvas in the browser. One function per figure of the paper's discussion:
+//! absolute errors, relative errors, internal forces (with the predicted steady state
+//! (43)/(58) dashed), and the Lyapunov function (44)/(63). Sweeps: a summary quantity
+//! against a swept parameter.
+
+use coopsim_api::{SimResult, SweepResult};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+/// The figures of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlotKind {
+    /// ||p_ad - p_a|| [m] and the angle of Q_ad Q_a^-1 [rad].
+    AbsErrors,
+    /// ||p_rd - p_r|| [m] and the angle of Q_r^-1 Q_rd [rad].
+    RelErrors,
+    /// h_int = V^+ h: forces [N] and moments [N m], predicted values dashed.
+    InternalForces,
+    /// V (44) or V_g (63) [J].
+    Lyapunov,
+}
+
+impl PlotKind {
+    pub const ALL: [PlotKind; 4] = [
+        PlotKind::AbsErrors,
+        PlotKind::RelErrors,
+        PlotKind::InternalForces,
+        PlotKind::Lyapunov,
+    ];
+    /// The name used in URLs and element ids: `abs-errors`, `rel-errors`,
+    /// `internal-forces`, `lyapunov`.
+    pub fn slug(self) -> &'static str {
+        match self {
+            PlotKind::AbsErrors => "abs-errors",
+            PlotKind::RelErrors => "rel-errors",
+            PlotKind::InternalForces => "internal-forces",
+            PlotKind::Lyapunov => "lyapunov",
+        }
+    }
+    pub fn from_slug(s: &str) -> Option<PlotKind> {
+        PlotKind::ALL.into_iter().find(|k| k.slug() == s)
+    }
+}
+
+/// An error of the drawing backend, as text (backends have their own error types).
+pub type PlotError = String;
+
+const AXIS_COLORS: [RGBColor; 3] = [
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(31, 119, 180),
+];
+
+fn font_size(area: (u32, u32)) -> u32 {
+    // Readable on a phone (about 320 px wide) and on a desktop.
+    (area.0.min(area.1 * 2) / 40).clamp(11, 18)
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        lo.abs().max(1e-12) * 0.1 + 1e-12
+    };
+    (lo - pad, hi + pad)
+}
+
+struct Line {
+    label: String,
+    color: RGBColor,
+    points: Vec<(f64, f64)>,
+    dashed: bool,
+}
+
+fn line(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>, dashed: bool) -> Line {
+    Line {
+        label: label.into(),
+        color,
+        points,
+        dashed,
+    }
+}
+
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    caption: &str,
+    x_label: &str,
+    y_label: &str,
+    lines: &[Line],
+    cursor: Option<f64>,
+) -> Result<(), PlotError> {
+    let size = font_size(area.dim_in_pixel());
+    let (x0, x1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)));
+    let (y0, y1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)));
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", size + 2))
+        .margin(size / 2)
+        .x_label_area_size(size * 2 + 4)
+        .y_label_area_size(size * 4 + 8)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", size))
+        .axis_desc_style(("sans-serif", size))
+        .x_labels(6)
+        .y_labels(6)
+        .y_label_formatter(&|v| format_tick(*v))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for l in lines {
+        let color = l.color;
+        if l.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    l.points.iter().copied(),
+                    6,
+                    4,
+                    color.stroke_width(1),
+                ))
+                .map_err(|e| e.to_string())?;
+        } else {
+            chart
+                .draw_series(LineSeries::new(
+                    l.points.iter().copied(),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?
+                .label(l.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+                });
+        }
+    }
+    if let Some(t) = cursor.filter(|t| t.is_finite()) {
+        chart
+            .draw_series(LineSeries::new(
+                [(t, y0), (t, y1)],
+                BLACK.mix(0.4).stroke_width(1),
+            ))
+            .map_err(|e| e.to_string())?;
+    }
+    if lines.iter().any(|l| !l.dashed && !l.label.is_empty()) {
+        chart
+            .configure_series_labels()
+            .label_font(("sans-serif", size))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK.mix(0.3))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+fn format_tick(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e4).contains(&a) {
+        format!("{v:.1e}")
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+/// Draws one figure of a run on `root` (cleared to white first). `cursor` draws a
+/// vertical line at that time (the browser's scrubber).
+pub fn draw_run<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    result: &SimResult,
+    kind: PlotKind,
+    cursor: Option<f64>,
+) -> Result<(), PlotError> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let s = &result.series;
+    let t = |f: &dyn Fn(&coopsim_api::Sample) -> f64| -> Vec<(f64, f64)> {
+        s.iter().map(|x| (x.t, f(x))).collect()
+    };
+    let blue = AXIS_COLORS[2];
+    match kind {
+        PlotKind::AbsErrors | PlotKind::RelErrors => {
+            let abs = kind == PlotKind::AbsErrors;
+            let (name, pos, ori) = if abs {
+                (
+                    "absolute",
+                    t(&|x| x.abs_pos_err_norm),
+                    t(&|x| x.abs_ori_err_angle),
+                )
+            } else {
+                (
+                    "relative",
+                    t(&|x| x.rel_pos_err_norm),
+                    t(&|x| x.rel_ori_err_angle),
+                )
+            };
+            let halves = root.split_evenly((2, 1));
+            let p = if abs {
+                "|p_ad − p_a|"
+            } else {
+                "|p_rd − p_r|"
+            };
+            let o = if abs {
+                "angle(Q_ad Q_a⁻¹)"
+            } else {
+                "angle(Q_r⁻¹ Q_rd)"
+            };
+            panel(
+                &halves[0],
+                &format!("{name} position error"),
+                "t [s]",
+                "[m]",
+                &[line(p, blue, pos, false)],
+                cursor,
+            )?;
+            panel(
+                &halves[1],
+                &format!("{name} orientation error"),
+                "t [s]",
+                "[rad]",
+                &[line(o, AXIS_COLORS[0], ori, false)],
+                cursor,
+            )?;
+        }
+        PlotKind::InternalForces => {
+            let halves = root.split_evenly((2, 1));
+            let pred = result.summary.prediction.as_ref().map(|p| p.h_int);
+            let (t0, t1) = (
+                s.first().map_or(0.0, |x| x.t),
+                s.last().map_or(1.0, |x| x.t),
+            );
+            for (half, (off, what, unit)) in halves
+                .iter()
+                .zip([(0, "force", "[N]"), (3, "moment", "[N m]")])
+            {
+                let mut lines = Vec::new();
+                for k in 0..3 {
+                    let axis = ["x", "y", "z"][k];
+                    let sym = if off == 0 { "f" } else { "μ" };
+                    lines.push(line(
+                        format!("{sym}_int,{axis}"),
+                        AXIS_COLORS[k],
+                        t(&|x| x.h_int[off + k]),
+                        false,
+                    ));
+                    if let Some(p) = pred {
+                        lines.push(line(
+                            "",
+                            AXIS_COLORS[k],
+                            vec![(t0, p[off + k]), (t1, p[off + k])],
+                            true,
+                        ));
+                    }
+                }
+                let caption = if pred.is_some() {
+                    format!("internal {what} (dashed: predicted)")
+                } else {
+                    format!("internal {what}")
+                };
+                panel(half, &caption, "t [s]", unit, &lines, cursor)?;
+            }
+        }
+        PlotKind::Lyapunov => {
+            panel(
+                root,
+                "Lyapunov function",
+                "t [s]",
+                "[J]",
+                &[line("V", blue, t(&|x| x.lyapunov), false)],
+                cursor,
+            )?;
+        }
+    }
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Draws a summary quantity of a sweep (a column of [`crate::sweep::scalar_columns`])
+/// against the parameter at index `parameter` (numbers only; other values are skipped).
+pub fn draw_sweep<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    result: &SweepResult,
+    parameter: usize,
+    quantity: &str,
+) -> Result<(), PlotError> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let name = result
+        .parameters
+        .get(parameter)
+        .cloned()
+        .unwrap_or_default();
+    let mut points: Vec<(f64, f64)> = result
+        .rows
+        .iter()
+        .filter_map(|r| {
+            let x = r.values.get(parameter)?.as_f64()?;
+            let s = r.summary.as_ref()?;
+            let y = crate::sweep::scalar_columns(s)
+                .into_iter()
+                .find(|(n, _)| n == quantity)?
+                .1;
+            Some((x, y))
+        })
+        .collect();
+    points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let size = font_size(root.dim_in_pixel());
+    let (x0, x1) = range(points.iter().map(|p| p.0));
+    let (y0, y1) = range(points.iter().map(|p| p.1));
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            format!("{quantity} against {name}"),
+            ("sans-serif", size + 2),
+        )
+        .margin(size / 2)
+        .x_label_area_size(size * 2 + 4)
+        .y_label_area_size(size * 4 + 8)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(name)
+        .y_desc(quantity)
+        .label_style(("sans-serif", size))
+        .axis_desc_style(("sans-serif", size))
+        .y_label_formatter(&|v| format_tick(*v))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let blue = AXIS_COLORS[2];
+    chart
+        .draw_series(points.iter().map(|&p| Circle::new(p, 3, blue.filled())))
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
