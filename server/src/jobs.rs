@@ -243,7 +243,7 @@ impl Manager {
             .unwrap()
             .insert(rec.id, LiveJob::new(rec.progress));
         self.queue.lock().unwrap().push_back(rec.id);
-        self.queue_notify.notify_one();
+        self.queue_notify.notify_waiters();
         tracing::info!(job = rec.id, kind = ?rec.kind, "job queued");
         Ok(rec)
     }
@@ -312,29 +312,38 @@ impl Manager {
         }
     }
 
-    async fn next_job(&self) -> Option<u64> {
+    /// Waits until a job is queued; false on shutdown.
+    async fn wait_for_work(&self) -> bool {
         let mut shutdown = self.shutdown_tx.subscribe();
         loop {
             if *shutdown.borrow() {
-                return None;
+                return false;
             }
-            if let Some(id) = self.queue.lock().unwrap().pop_front() {
-                return Some(id);
+            let notified = self.queue_notify.notified();
+            if !self.queue.lock().unwrap().is_empty() {
+                return true;
             }
             tokio::select! {
-                _ = self.queue_notify.notified() => {}
+                _ = notified => {}
                 _ = shutdown.changed() => {}
             }
         }
     }
 
+    /// Waits for work first and only then for a worker: a dispatcher holding an idle
+    /// permit would starve the further runs of a sweep (deadlock with one worker).
     async fn dispatch(self: Arc<Self>) {
-        loop {
-            let Ok(permit) = self.permits.clone().acquire_owned().await else {
-                return;
+        let mut shutdown = self.shutdown_tx.subscribe();
+        while self.wait_for_work().await {
+            let permit = tokio::select! {
+                p = self.permits.clone().acquire_owned() => match p {
+                    Ok(p) => p,
+                    Err(_) => return,
+                },
+                _ = shutdown.changed() => return,
             };
-            let Some(id) = self.next_job().await else {
-                return;
+            let Some(id) = self.queue.lock().unwrap().pop_front() else {
+                continue; // cancelled meanwhile: the permit goes back
             };
             self.active_tasks.fetch_add(1, Ordering::SeqCst);
             let m = self.clone();

@@ -220,9 +220,22 @@ fn check_paths<'a>(
 ) -> Result<Vec<String>, ValidationErrors> {
     let mut seen: Vec<String> = Vec::new();
     for (field, path) in paths {
-        let mut probe = base.clone();
-        let current = base.pointer(path).cloned().unwrap_or(Value::Null);
-        set_pointer(&mut probe, path, current).map_err(|p| err(field.clone(), p))?;
+        if !path.starts_with('/') {
+            return Err(err(
+                field,
+                format!(
+                    "{path:?} is not a JSON pointer into the scenario (it must start with '/', e.g. \"/controller/sigma/0\")"
+                ),
+            ));
+        }
+        if base.pointer(path).is_none() {
+            return Err(err(
+                field,
+                format!(
+                    "the base scenario has no field {path} (to sweep an optional field, set it in the base first)"
+                ),
+            ));
+        }
         if seen.iter().any(|s| s == path) {
             return Err(err(field, format!("{path} is swept twice")));
         }

@@ -1,0 +1,129 @@
+//! Crash persistence with the real binary: kill -9 while a job runs, restart on the same
+//! database, and every job reaches a terminal state with correct results.
+
+mod common;
+
+use common::{WAIT, deterministic, preset_scenario, short};
+use serde_json::{Value, json};
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Proc {
+    child: Child,
+    base: String,
+}
+
+fn spawn(db: &std::path::Path) -> Proc {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_coopsim"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--workers", "1", "--db"])
+        .arg(db)
+        .env("COOPSIM_LOG", "warn")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut sent = false;
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if !sent && let Some(rest) = line.strip_prefix("coopsim serving on ") {
+                let url = rest.split_whitespace().next().unwrap().to_string();
+                tx.send(url).unwrap();
+                sent = true;
+            }
+        }
+    });
+    let base = rx
+        .recv_timeout(WAIT)
+        .expect("the server announces its address");
+    Proc { child, base }
+}
+
+async fn get(http: &reqwest::Client, url: String) -> Value {
+    http.get(url).send().await.unwrap().json().await.unwrap()
+}
+
+async fn wait(http: &reqwest::Client, base: &str, id: u64, pred: impl Fn(&Value) -> bool) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let j = get(http, format!("{base}/v1/jobs/{id}")).await;
+        if pred(&j) {
+            return j;
+        }
+        assert!(t0.elapsed() < WAIT, "job {id} stuck: {j}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+fn terminal(j: &Value) -> bool {
+    ["succeeded", "failed", "cancelled"].contains(&j["status"].as_str().unwrap_or(""))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_while_running_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("jobs.db");
+    let http = reqwest::Client::new();
+    let mut p = spawn(&db);
+    let submit = |base: String, body: Value| {
+        let http = http.clone();
+        async move {
+            let r = http
+                .post(format!("{base}/v1/jobs"))
+                .json(&body)
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), 202);
+            r.json::<Value>().await.unwrap()["id"].as_u64().unwrap()
+        }
+    };
+    let done = submit(p.base.clone(), short("consistent", 0.5)).await;
+    wait(&http, &p.base, done, terminal).await;
+    let done_result = get(&http, format!("{}/v1/jobs/{done}/result", p.base)).await;
+    let long_scenario = preset_scenario("inconsistent_pd", &[("/sim/duration", json!(150.0))]);
+    let long = submit(p.base.clone(), json!({"scenario": long_scenario})).await;
+    let queued = submit(p.base.clone(), short("general_grasp", 0.5)).await;
+    let sweep = submit(
+        p.base.clone(),
+        json!({"sweep": {"base": {"preset": "consistent", "overrides": {"/sim/duration": 0.2}},
+                "grid": [{"path": "/object/mass", "values": [2.5, 3.0]}]}}),
+    )
+    .await;
+    wait(&http, &p.base, long, |j| {
+        j["status"] == "running" && j["progress"]["simulated_time"].as_f64().unwrap() > 0.0
+    })
+    .await;
+    p.child.kill().unwrap(); // SIGKILL: no shutdown code runs
+    p.child.wait().unwrap();
+
+    let mut p = spawn(&db);
+    for id in [long, queued, sweep] {
+        let j = wait(&http, &p.base, id, terminal).await;
+        assert_eq!(j["status"], "succeeded", "{j}");
+    }
+    let j = get(&http, format!("{}/v1/jobs/{long}", p.base)).await;
+    assert_eq!(j["attempts"], 2, "the interrupted job was re-run: {j}");
+    // The re-run's result is the simulation's, bit for bit.
+    let r = get(&http, format!("{}/v1/jobs/{long}/result", p.base)).await;
+    let scenario: coopsim_api::Scenario = serde_json::from_value(long_scenario).unwrap();
+    let direct = coopsim_sim::Simulation::new(&scenario)
+        .unwrap()
+        .run(&mut coopsim_sim::NoObserver)
+        .unwrap();
+    assert_eq!(
+        deterministic(r),
+        deterministic(serde_json::to_value(direct).unwrap())
+    );
+    // The finished job's result survived the crash unchanged.
+    assert_eq!(
+        get(&http, format!("{}/v1/jobs/{done}/result", p.base)).await,
+        done_result
+    );
+    let list = get(&http, format!("{}/v1/jobs", p.base)).await;
+    assert_eq!(list["total"], 4);
+    p.child.kill().unwrap();
+    p.child.wait().unwrap();
+}
