@@ -113,11 +113,12 @@ fn parse_id(s: &str) -> ApiResult<u64> {
         })
 }
 
+/// One job by id. A primary-key lookup takes microseconds, so it runs inline on the
+/// executor: handing it to the blocking pool cost more than the query (and showed in
+/// the p99 latency of `GET /v1/jobs/{id}` with every worker busy).
 async fn load(m: &Arc<Manager>, id: u64) -> ApiResult<JobRecord> {
-    let store = m.store.clone();
-    tokio::task::spawn_blocking(move || store.get(id))
-        .await
-        .map_err(|e| ApiError::unavailable(e.to_string()))??
+    m.store
+        .get(id)?
         .ok_or_else(|| ApiError::not_found(format!("no job {id}")))
 }
 

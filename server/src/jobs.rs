@@ -1,6 +1,6 @@
 //! The job manager: a FIFO queue of persisted jobs, a dispatcher, and simulations on
-//! a bounded set of blocking threads (a semaphore with one permit per worker; the
-//! async executor never runs a simulation). Runs of a sweep take one permit each, so
+//! a fixed pool of simulation threads ([`crate::pool`]; a semaphore with one permit per
+//! worker; the async executor never runs a simulation). Runs of a sweep take one permit each, so
 //! they spread over all workers.
 //!
 //! Life of a job: submitted (`queued`, persisted first), started (`running`), finished
@@ -8,6 +8,7 @@
 //! puts running jobs back to `queued`; a crash leaves them `running`, and the next
 //! start re-queues them ([`JobStore::recover`]): at-least-once execution.
 
+use crate::pool::SimPool;
 use crate::store::{JobRecord, JobStore, NewJob, Outcome, StoreError};
 use crate::time::now_ms;
 use coopsim_api::{
@@ -125,6 +126,7 @@ pub struct Manager {
     queue: Mutex<VecDeque<u64>>,
     queue_notify: Notify,
     permits: Arc<Semaphore>,
+    pool: SimPool,
     live: Mutex<HashMap<u64, Arc<LiveJob>>>,
     shutting_down: AtomicBool,
     shutdown_tx: watch::Sender<bool>,
@@ -175,6 +177,7 @@ impl Manager {
             queue: Mutex::new(queued.into()),
             queue_notify: Notify::new(),
             permits: Arc::new(Semaphore::new(workers)),
+            pool: SimPool::new(workers),
             live: Mutex::new(live),
             shutting_down: AtomicBool::new(false),
             shutdown_tx: watch::Sender::new(false),
@@ -431,7 +434,7 @@ impl Manager {
         live: Arc<LiveJob>,
         on_progress: Arc<dyn Fn(f64) + Send + Sync>,
     ) -> RunOutcome {
-        let task = tokio::task::spawn_blocking(move || {
+        let task = self.pool.run(move || {
             let _permit = permit;
             let started = Instant::now();
             let out = std::panic::catch_unwind(AssertUnwindSafe(|| {
@@ -460,7 +463,7 @@ impl Manager {
             Err(e) => {
                 return RunOutcome::Failed(JobError {
                     code: "internal_error".into(),
-                    message: format!("worker task failed: {e}"),
+                    message: format!("worker failed: {e}"),
                 });
             }
         };

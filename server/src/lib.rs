@@ -9,6 +9,7 @@
 
 pub mod api;
 pub mod jobs;
+pub mod pool;
 pub mod problem;
 pub mod store;
 pub mod time;

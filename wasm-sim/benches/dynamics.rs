@@ -135,3 +135,11 @@ fn stage_cholesky6_solve6(bencher: divan::Bencher) {
             .solve_matrix(&black_box(a))
     });
 }
+
+/// Compiling a scenario (validation, models, initial checks, the paper's prediction):
+/// the serial part of every run and of a sweep's expansion.
+#[divan::bench(args = ["inconsistent_pd", "object_mass_error", "general_grasp"])]
+fn compile_scenario(bencher: divan::Bencher, name: &str) {
+    let s = coopsim_sim::presets::preset(name).unwrap().scenario;
+    bencher.bench(|| Simulation::new(divan::black_box(&s)).unwrap());
+}
