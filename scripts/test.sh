@@ -1,16 +1,25 @@
 #!/usr/bin/env bash
-# Runs every test of the project on a fresh machine: installs what is missing, then
-# the workspace tests (unit, integration, doc), the wasm32 build and clippy/fmt checks.
+# Runs every test of the project on a fresh machine: installs what is missing
+# (scripts/setup.sh test), then formatting and lints (native and wasm32), the browser
+# page's wasm build, the workspace tests (unit, integration, server over TCP, doc), the
+# wasm binding in Chromium (wasm-bindgen-test) and the end-to-end page test against the
+# real server (screenshot: target/e2e/page.png).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-rustup target add wasm32-unknown-unknown >/dev/null 2>&1 || rustup target add wasm32-unknown-unknown
-
+echo "== setup"
+bash scripts/setup.sh test
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
-echo "== cargo clippy"
+echo "== cargo clippy (native, and the wasm32 binding)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
-echo "== simulation core builds for wasm32-unknown-unknown"
-cargo build -p coopsim-sim --target wasm32-unknown-unknown --locked
+cargo clippy -p coopsim-sim --all-targets --target wasm32-unknown-unknown --locked -- -D warnings
+echo "== browser page wasm build (web/pkg)"
+bash scripts/build-web.sh
 echo "== workspace tests"
 cargo test --workspace --locked
+echo "== wasm binding in Chromium (wasm-bindgen-test)"
+CHROMEDRIVER=/usr/bin/chromedriver cargo test -p coopsim-sim --target wasm32-unknown-unknown --locked --test wasm_binding
+echo "== end-to-end page test (headless Chromium against coopsim serve)"
+COOPSIM_BIN=target/debug/coopsim node web/e2e.mjs
+echo "== all tests passed"

@@ -28,7 +28,7 @@ pub mod closed_loop;
 pub mod control;
 pub mod equilibrium;
 pub mod grasp;
-#[cfg(feature = "plot")]
+#[cfg(any(feature = "plot", target_arch = "wasm32"))]
 pub mod plot;
 pub mod presets;
 pub mod rng;
@@ -37,5 +37,7 @@ pub mod simulation;
 pub mod spatial;
 pub mod sweep;
 pub mod taskspace;
+#[cfg(target_arch = "wasm32")]
+pub mod wasm;
 
 pub use simulation::{NoObserver, Observer, RunError, Simulation, run_json};

@@ -104,10 +104,11 @@ fn panel<DB: DrawingBackend>(
     let mut chart = ChartBuilder::on(area)
         .caption(caption, ("sans-serif", size + 2))
         .margin(size / 2)
-        .x_label_area_size(size * 2 + 4)
-        .y_label_area_size(size * 4 + 8)
+        .x_label_area_size(size * 3)
+        .y_label_area_size(size * 5)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|e| e.to_string())?;
+    let y_fmt = tick_formatter(y0, y1);
     chart
         .configure_mesh()
         .x_desc(x_label)
@@ -116,7 +117,7 @@ fn panel<DB: DrawingBackend>(
         .axis_desc_style(("sans-serif", size))
         .x_labels(6)
         .y_labels(6)
-        .y_label_formatter(&|v| format_tick(*v))
+        .y_label_formatter(&y_fmt)
         .draw()
         .map_err(|e| e.to_string())?;
     for l in lines {
@@ -164,15 +165,21 @@ fn panel<DB: DrawingBackend>(
     Ok(())
 }
 
-fn format_tick(v: f64) -> String {
-    let a = v.abs();
-    if a == 0.0 {
-        "0".into()
-    } else if !(1e-3..1e4).contains(&a) {
-        format!("{v:.1e}")
-    } else {
-        let s = format!("{v:.4}");
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
+/// Tick labels with as many digits as the axis range needs (a small range around a large
+/// value, e.g. an angle settling at 0.0698 rad, still gets distinct labels).
+fn tick_formatter(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
+    let step = ((hi - lo) / 6.0).abs().max(f64::MIN_POSITIVE);
+    let mag = lo.abs().max(hi.abs());
+    move |v: &f64| {
+        if *v == 0.0 {
+            "0".into()
+        } else if !(1e-3..1e4).contains(&mag) {
+            let digits = ((mag / step).log10().ceil() as usize).clamp(1, 8);
+            format!("{:.*e}", digits, v)
+        } else {
+            let decimals = (-step.log10().floor() as i32).clamp(0, 10) as usize;
+            format!("{:.*}", decimals, v)
+        }
     }
 }
 
@@ -323,17 +330,18 @@ pub fn draw_sweep<DB: DrawingBackend>(
             ("sans-serif", size + 2),
         )
         .margin(size / 2)
-        .x_label_area_size(size * 2 + 4)
-        .y_label_area_size(size * 4 + 8)
+        .x_label_area_size(size * 3)
+        .y_label_area_size(size * 5)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|e| e.to_string())?;
+    let y_fmt = tick_formatter(y0, y1);
     chart
         .configure_mesh()
         .x_desc(name)
         .y_desc(quantity)
         .label_style(("sans-serif", size))
         .axis_desc_style(("sans-serif", size))
-        .y_label_formatter(&|v| format_tick(*v))
+        .y_label_formatter(&y_fmt)
         .draw()
         .map_err(|e| e.to_string())?;
     let blue = AXIS_COLORS[2];
@@ -341,4 +349,42 @@ pub fn draw_sweep<DB: DrawingBackend>(
         .draw_series(points.iter().map(|&p| Circle::new(p, 3, blue.filled())))
         .map_err(|e| e.to_string())?;
     root.present().map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_resolve_small_ranges() {
+        // An angle settling at 0.0698 rad with micro-radian wiggles: labels must differ.
+        let f = tick_formatter(0.069795, 0.069810);
+        let labels: Vec<String> = (0..7).map(|k| f(&(0.069795 + k as f64 * 2.5e-6))).collect();
+        let mut unique = labels.clone();
+        unique.dedup();
+        assert_eq!(unique.len(), labels.len(), "{labels:?}");
+        assert_eq!(tick_formatter(0.0, 4.0)(&2.0), "2.0");
+        assert_eq!(tick_formatter(0.0, 1e-6)(&5e-7), "5.0e-7");
+        assert_eq!(tick_formatter(-3.0, 3.0)(&0.0), "0");
+    }
+
+    #[test]
+    fn every_figure_renders_to_svg() {
+        let mut s = crate::presets::preset("force_feedback").unwrap().scenario;
+        s.sim.duration = 0.2;
+        let r = crate::Simulation::new(&s)
+            .unwrap()
+            .run(&mut crate::NoObserver)
+            .unwrap();
+        for kind in PlotKind::ALL {
+            assert_eq!(PlotKind::from_slug(kind.slug()), Some(kind));
+            let mut svg = String::new();
+            {
+                let area = plotters::backend::SVGBackend::with_string(&mut svg, (640, 480))
+                    .into_drawing_area();
+                draw_run(&area, &r, kind, Some(0.1)).unwrap();
+            }
+            assert!(svg.contains("<polyline"), "{kind:?} drew no line");
+        }
+    }
 }

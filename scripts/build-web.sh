@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Builds the browser page's WebAssembly module into web/pkg (not committed): the wasm32
+# build of coopsim-sim (size profile), wasm-bindgen (the CLI must match the crate's
+# version exactly; installed if missing) and wasm-opt 132 from npm (Debian's wasm-opt
+# 108 corrupts wasm-bindgen output, see shared/TOOLCHAIN.md).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh base
+echo "== wasm32 build of coopsim-sim"
+cargo build -p coopsim-sim --lib --target wasm32-unknown-unknown --profile wasm-release --locked
+rm -rf web/pkg
+wasm-bindgen --target web --out-dir web/pkg target/wasm32-unknown-unknown/wasm-release/coopsim_sim.wasm
+web/node_modules/.bin/wasm-opt -Oz web/pkg/coopsim_sim_bg.wasm -o web/pkg/coopsim_sim_bg.wasm
+echo "== web/pkg: $(wc -c < web/pkg/coopsim_sim_bg.wasm) bytes of wasm, $(gzip -9c web/pkg/coopsim_sim_bg.wasm | wc -c) gzipped"

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Installs what a fresh machine lacks (idempotent; each step is skipped when done):
+#   base: the wasm32 target, wasm-bindgen-cli matching Cargo.lock, web/node_modules
+#         (wasm-opt 132 and playwright-core, pinned in web/package-lock.json);
+#   test: also Debian's chromium and chromium-driver (the browser tests) and wrk.
+# Usage: bash scripts/setup.sh [base|test]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+what=${1:-base}
+rustup target add wasm32-unknown-unknown >/dev/null 2>&1 || rustup target add wasm32-unknown-unknown
+WBG_VER=$(awk '$0=="name = \"wasm-bindgen\""{getline; gsub(/version = |"/,""); print}' Cargo.lock)
+if ! wasm-bindgen --version 2>/dev/null | grep -qx "wasm-bindgen $WBG_VER"; then
+  echo "== installing wasm-bindgen-cli $WBG_VER (about 3 minutes, once)"
+  # Not --locked: the registry mirror lacks a dependency locked by that release.
+  cargo install wasm-bindgen-cli --version "$WBG_VER"
+fi
+if [ ! -x web/node_modules/.bin/wasm-opt ] || [ ! -d web/node_modules/playwright-core ]; then
+  (cd web && npm ci --no-audit --no-fund)
+fi
+if [ "$what" = test ]; then
+  if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null || ! command -v wrk >/dev/null; then
+    SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
+    $SUDO apt-get update -qq
+    # Not Debian's binaryen: its wasm-opt 108 corrupts wasm-bindgen output.
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium chromium-driver wrk >/dev/null
+  fi
+fi

@@ -1,0 +1,191 @@
+// End-to-end test of the page in headless Chromium (Debian's /usr/bin/chromium, driven by
+// playwright-core) against the real server (`coopsim serve`). Checks: no console errors;
+// a local (wasm) run of a preset completes, draws non-blank plots, and equals the native
+// `coopsim run` of the same scenario to 1e-9; a server run round-trips; invalid input
+// shows the validator's message next to the field. Leaves a screenshot in target/e2e/.
+//
+//   COOPSIM_BIN=target/debug/coopsim node web/e2e.mjs
+import { chromium } from 'playwright-core';
+import { spawn, execFileSync } from 'node:child_process';
+import { mkdtempSync, writeFileSync, mkdirSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join, dirname } from 'node:path';
+import { fileURLToPath } from 'node:url';
+
+const root = join(dirname(fileURLToPath(import.meta.url)), '..');
+const bin = process.env.COOPSIM_BIN || join(root, 'target/debug/coopsim');
+const browserPath = process.env.CHROMIUM || '/usr/bin/chromium';
+// The browser and native runs execute the same Rust code; wasm and x86-64 floats agree
+// to the last bit except in libm functions (sin, cos, atan2...), so results may differ in
+// the last digits: 1e-9 is the issue's bound, far above that.
+const NATIVE_TOL = 1e-9;
+// Plots are "drawn" when this many pixels are not white (the axes alone give thousands).
+const MIN_INK_PIXELS = 2000;
+const TIMEOUT_MS = 60000;
+
+let failures = 0;
+const results = [];
+function check(name, ok, detail = '') {
+  results.push(`${ok ? 'ok  ' : 'FAIL'} ${name}${detail ? `: ${detail}` : ''}`);
+  if (!ok) failures += 1;
+}
+
+function startServer() {
+  const tmp = mkdtempSync(join(tmpdir(), 'coopsim-e2e-'));
+  const proc = spawn(bin, ['serve', '--addr', '127.0.0.1:0', '--workers', '2', '--db', join(tmp, 'e2e.db'), '--web-dir', join(root, 'web')], {
+    env: { ...process.env, COOPSIM_LOG: 'warn' }, stdio: ['ignore', 'ignore', 'pipe'],
+  });
+  return new Promise((resolve, reject) => {
+    let buf = '';
+    const timer = setTimeout(() => reject(new Error(`server did not start: ${buf}`)), TIMEOUT_MS);
+    proc.stderr.on('data', (d) => {
+      buf += d.toString();
+      const m = buf.match(/coopsim serving on (http:\/\/\S+)/);
+      if (m) { clearTimeout(timer); resolve({ proc, base: m[1], tmp }); }
+    });
+    proc.on('exit', (code) => reject(new Error(`server exited with ${code}: ${buf}`)));
+  });
+}
+
+function nativeResult(scenario, tmp) {
+  const file = join(tmp, 'scenario.json');
+  writeFileSync(file, JSON.stringify(scenario));
+  return JSON.parse(execFileSync(bin, ['run', file, '--summary-only'], { maxBuffer: 1 << 28 }).toString());
+}
+
+function maxDiff(a, b, path = '') {
+  if (typeof a === 'number' && typeof b === 'number') return [Math.abs(a - b), path];
+  if (Array.isArray(a) && Array.isArray(b)) {
+    if (a.length !== b.length) return [Infinity, `${path} (length)`];
+    return a.reduce((m, x, i) => { const d = maxDiff(x, b[i], `${path}/${i}`); return d[0] > m[0] ? d : m; }, [0, path]);
+  }
+  return [a === b ? 0 : Infinity, path];
+}
+
+function compareFinal(name, got, want) {
+  const fields = ['h_int', 'ee_errors', 'abs_pos_err', 'abs_ori_err_angle', 'rel_pos_err', 'rel_ori_err_angle', 'q', 'lyapunov'];
+  let worst = [0, ''];
+  for (const f of fields) {
+    const d = maxDiff(got.summary.final[f], want.summary.final[f], `/summary/final/${f}`);
+    if (d[0] > worst[0]) worst = d;
+  }
+  const dp = maxDiff(got.summary.prediction?.h_int ?? null, want.summary.prediction?.h_int ?? null, '/summary/prediction/h_int');
+  if (dp[0] > worst[0]) worst = dp;
+  check(name, worst[0] <= NATIVE_TOL, `largest difference ${worst[0].toExponential(2)} at ${worst[1]}`);
+}
+
+async function inkPixels(page, id) {
+  return page.evaluate((id) => {
+    const c = document.getElementById(id);
+    const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+    let n = 0;
+    for (let i = 0; i < d.length; i += 4) if (d[i] < 240 || d[i + 1] < 240 || d[i + 2] < 240) n += 1;
+    return n;
+  }, id);
+}
+
+const { proc, base, tmp } = await startServer();
+const userDir = mkdtempSync(join(tmpdir(), 'coopsim-chromium-'));
+const context = await chromium.launchPersistentContext(userDir, {
+  executablePath: browserPath,
+  headless: true,
+  args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+    '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+  viewport: { width: 1280, height: 1800 },
+});
+try {
+  const page = await context.newPage();
+  const consoleErrors = [];
+  page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
+  page.on('pageerror', (e) => consoleErrors.push(String(e)));
+  await page.goto(`${base}/`);
+  await page.waitForFunction(() => window.coopsimReady === true, null, { timeout: TIMEOUT_MS });
+  const presetCount = await page.locator('#preset option').count();
+  check('preset picker lists the presets', presetCount >= 10, `${presetCount} presets`);
+  const stableIds = ['run-local', 'run-server', 'preset', 'progress', 'plot-abs', 'plot-rel', 'plot-hint', 'plot-lyapunov'];
+  for (const id of stableIds) check(`element #${id} exists`, (await page.locator(`#${id}`).count()) === 1);
+
+  // A 5 s preset run locally (the issue's timing case), then compared with native.
+  await page.selectOption('#preset', 'inconsistent_pd');
+  await page.fill('#duration', '5');
+  await page.dispatchEvent('#duration', 'change');
+  const t0 = Date.now();
+  await page.click('#run-local');
+  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'local', null, { timeout: TIMEOUT_MS });
+  const wallMs = Date.now() - t0;
+  const timing = await page.evaluate(() => window.coopsimTiming);
+  const local = await page.evaluate(() => window.coopsimResult);
+  const scenario = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
+  check('local run reaches the duration', local.summary.final.t === 5, `t = ${local.summary.final.t}`);
+  check('a 5 s preset runs in under 1 s in the browser, plots included', wallMs < 1000,
+    `${wallMs} ms click to result (simulation ${timing.simulateMs.toFixed(0)} ms in the worker)`);
+  for (const id of ['plot-abs', 'plot-rel', 'plot-hint', 'plot-lyapunov', 'view3d']) {
+    const ink = await inkPixels(page, id);
+    check(`#${id} is drawn`, ink > MIN_INK_PIXELS, `${ink} non-white pixels`);
+  }
+  const native = nativeResult(scenario, tmp);
+  compareFinal('browser result equals native coopsim run (1e-9)', local, native);
+
+  // Σ = 0 makes the internal forces vanish (the newcomer's experiment).
+  for (let k = 0; k < 6; k++) {
+    await page.fill(`#sigma-${k}`, '0');
+    await page.dispatchEvent(`#sigma-${k}`, 'input');
+  }
+  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.click('#run-local');
+  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'local', null, { timeout: TIMEOUT_MS });
+  const filtered = await page.evaluate(() => window.coopsimResult.summary.final.h_int);
+  const hmax = Math.max(...filtered.map(Math.abs));
+  const before = Math.max(...local.summary.final.h_int.map(Math.abs));
+  check('Σ = 0 removes the internal forces', hmax < 1e-6 * Math.max(1, before), `|h_int| ${hmax.toExponential(2)} (was ${before.toFixed(3)})`);
+
+  // Server run of the same scenario: round trip through POST, SSE, result.
+  await page.selectOption('#preset', 'general_grasp');
+  await page.fill('#duration', '2');
+  await page.dispatchEvent('#duration', 'change');
+  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.click('#run-server');
+  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'server', null, { timeout: TIMEOUT_MS });
+  const server = await page.evaluate(() => window.coopsimResult);
+  const scenario2 = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
+  compareFinal('server run equals native coopsim run', server, nativeResult(scenario2, tmp));
+  check('server run draws the plots', (await inkPixels(page, 'plot-hint')) > MIN_INK_PIXELS);
+
+  // Invalid input: the validator's message appears next to the field, runs are disabled.
+  await page.fill('#object_mass', '-2');
+  await page.dispatchEvent('#object_mass', 'change');
+  const msg = await page.locator('#object_mass + .field-error, label:has(#object_mass) + .field-error').first().textContent({ timeout: 5000 }).catch(() => '');
+  check('invalid object mass shows the validator message', msg.includes('must be > 0'), JSON.stringify(msg));
+  check('invalid input disables the runs', await page.locator('#run-local').isDisabled());
+  await page.fill('#object_mass', '3');
+  await page.dispatchEvent('#object_mass', 'change');
+  check('fixing the field re-enables the run', !(await page.locator('#run-local').isDisabled()));
+
+  // The scenario travels in the URL.
+  const url = page.url();
+  const page2 = await context.newPage();
+  await page2.goto(url);
+  await page2.waitForFunction(() => window.coopsimReady === true, null, { timeout: TIMEOUT_MS });
+  const shared = await page2.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
+  check('a shared link restores the scenario', JSON.stringify(shared) === JSON.stringify(scenario2));
+  await page2.close();
+
+  // The wasm download.
+  const wasm = await page.evaluate(async () => {
+    const r = await fetch('pkg/coopsim_sim_bg.wasm', { headers: { 'accept-encoding': 'gzip' } });
+    return { type: r.headers.get('content-type'), bytes: (await r.arrayBuffer()).byteLength };
+  });
+  check('wasm is served as application/wasm', wasm.type === 'application/wasm', wasm.type);
+
+  mkdirSync(join(root, 'target/e2e'), { recursive: true });
+  await page.screenshot({ path: join(root, 'target/e2e/page.png'), fullPage: true });
+  const benign = consoleErrors.filter((e) => !/favicon/.test(e));
+  check('no console errors', benign.length === 0, benign.join(' | '));
+  writeFileSync(join(root, 'target/e2e/timing.json'), JSON.stringify({ wallMs, ...timing, wasmBytes: wasm.bytes }, null, 2));
+} finally {
+  await context.close();
+  proc.kill('SIGTERM');
+}
+console.log(results.join('\n'));
+console.log(`${results.length - failures} passed, ${failures} failed`);
+process.exit(failures ? 1 : 0);
