@@ -13,7 +13,9 @@ let scenario = null;       // the scenario being edited (JS object)
 let view = null;           // ResultView of the last run result
 let skeleton = null;       // Skeleton for the 3D view
 let lastResultText = null;
-let worker = null;
+let worker = null;         // the simulation Web Worker (kept between runs)
+let busy = false;          // a local run is in progress
+let runId = 0;
 let playing = false;
 
 // ---------- JSON pointer helpers ----------
@@ -178,7 +180,7 @@ function check() {
   if (unplaced.length) $('errors').textContent = unplaced.join('\n');
   const steps = Math.round(scenario.sim.duration / scenario.sim.dt);
   const tooLong = steps > LOCAL_MAX_STEPS;
-  $('run-local').disabled = errors.length > 0 || tooLong || worker !== null;
+  $('run-local').disabled = errors.length > 0 || tooLong || busy;
   $('run-server').disabled = errors.length > 0;
   $('run-local').title = tooLong ? `${steps} steps is more than a browser run should take (${LOCAL_MAX_STEPS}): run it on the server` : '';
   if (tooLong && errors.length === 0) setStatus(`This run has ${steps} steps (more than ${LOCAL_MAX_STEPS}, about a second in the browser): use "Run on server".`);
@@ -346,41 +348,63 @@ function enableViewRotation() {
 }
 
 // ---------- runs ----------
-function finishRun() {
+// The worker is started at page load and warmed with a short run, so that the first
+// real run already uses the engine's optimised code (the first call runs about 1.6x
+// slower while it tiers up).
+function ensureWorker() {
+  if (worker) return worker;
+  worker = new Worker('worker.js', { type: 'module' });
+  worker.onmessage = onWorkerMessage;
+  worker.onerror = (e) => { stopWorker(); setStatus(`Browser run failed: ${e.message}`); };
+  const warm = structuredClone(PRESETS[0].scenario);
+  warm.sim.duration = warm.sim.record_dt * 20;
+  worker.postMessage({ id: 'warm-up', scenario: JSON.stringify(warm) });
+  return worker;
+}
+
+function stopWorker() {
   if (worker) worker.terminate();
   worker = null;
+  busy = false;
   $('cancel').disabled = true;
   check();
 }
 
+let runStarted = 0;
+function onWorkerMessage(e) {
+  const m = e.data;
+  if (m.id !== runId) return; // the warm-up, or a cancelled run
+  if (m.progress) {
+    setProgress(m.progress[0] / m.progress[1]);
+    return;
+  }
+  busy = false;
+  $('cancel').disabled = true;
+  check();
+  if (m.result) {
+    showResult(m.result, 'local', `${(m.wallMs / 1000).toFixed(2)} s of simulation`);
+    window.coopsimTiming = { simulateMs: m.wallMs, totalMs: performance.now() - runStarted };
+  } else if (m.error) {
+    setStatus(`Browser run failed: ${m.error}`);
+  }
+}
+
 function runLocal() {
   if (!check()) return;
-  const text = JSON.stringify(scenario);
-  worker = new Worker('worker.js', { type: 'module' });
+  runId += 1;
+  busy = true;
   $('run-local').disabled = true;
   $('cancel').disabled = false;
   setProgress(0);
   setStatus('Running in the browser…');
-  const t0 = performance.now();
-  worker.onmessage = (e) => {
-    const m = e.data;
-    if (m.progress) {
-      setProgress(m.progress[0] / m.progress[1]);
-    } else if (m.result) {
-      finishRun();
-      showResult(m.result, 'local', `${(m.wallMs / 1000).toFixed(2)} s of simulation`);
-      window.coopsimTiming = { simulateMs: m.wallMs, totalMs: performance.now() - t0 };
-    } else if (m.error) {
-      finishRun();
-      setStatus(`Browser run failed: ${m.error}`);
-    }
-  };
-  worker.onerror = (e) => { finishRun(); setStatus(`Browser run failed: ${e.message}`); };
-  worker.postMessage({ scenario: text });
+  runStarted = performance.now();
+  ensureWorker().postMessage({ id: runId, scenario: JSON.stringify(scenario) });
 }
 
 function cancelLocal() {
-  finishRun();
+  runId += 1;
+  stopWorker();
+  ensureWorker();
   setProgress(0);
   setStatus('Cancelled.');
 }
@@ -567,6 +591,7 @@ async function main() {
     const p = PRESETS.find((x) => x.name === sel.value);
     loadScenario(structuredClone(p.scenario), p.description);
   }
+  ensureWorker();
   window.coopsimReady = true;
 }
 

@@ -7,6 +7,7 @@
 //   COOPSIM_BIN=target/debug/coopsim node web/e2e.mjs
 import { chromium } from 'playwright-core';
 import { spawn, execFileSync } from 'node:child_process';
+import { get as httpGet } from 'node:http';
 import { mkdtempSync, writeFileSync, mkdirSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join, dirname } from 'node:path';
@@ -22,6 +23,8 @@ const NATIVE_TOL = 1e-9;
 // Plots are "drawn" when this many pixels are not white (the axes alone give thousands).
 const MIN_INK_PIXELS = 2000;
 const TIMEOUT_MS = 60000;
+// The issue's budget for the compressed wasm download.
+const WASM_GZIP_BUDGET = 300 * 1024;
 
 let failures = 0;
 const results = [];
@@ -139,6 +142,18 @@ try {
   const before = Math.max(...local.summary.final.h_int.map(Math.abs));
   check('Σ = 0 removes the internal forces', hmax < 1e-6 * Math.max(1, before), `|h_int| ${hmax.toExponential(2)} (was ${before.toFixed(3)})`);
 
+  // Cancel stops a local run and leaves the page ready for the next one.
+  await page.fill('#duration', '50');
+  await page.dispatchEvent('#duration', 'change');
+  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.click('#run-local');
+  await page.waitForFunction(() => document.getElementById('progress').value > 0.05, null, { timeout: TIMEOUT_MS });
+  await page.click('#cancel');
+  const status = await page.locator('#status').textContent();
+  check('cancel stops a browser run', status.includes('Cancelled') && !(await page.locator('#run-local').isDisabled()), status);
+  await page.waitForTimeout(300);
+  check('a cancelled run leaves no result', await page.evaluate(() => window.coopsimResult === null));
+
   // Server run of the same scenario: round trip through POST, SSE, result.
   await page.selectOption('#preset', 'general_grasp');
   await page.fill('#duration', '2');
@@ -176,12 +191,20 @@ try {
     return { type: r.headers.get('content-type'), bytes: (await r.arrayBuffer()).byteLength };
   });
   check('wasm is served as application/wasm', wasm.type === 'application/wasm', wasm.type);
+  const gz = await new Promise((resolve, reject) => {
+    httpGet(`${base}/pkg/coopsim_sim_bg.wasm`, { headers: { 'accept-encoding': 'gzip' } }, (res) => {
+      let n = 0;
+      res.on('data', (d) => { n += d.length; });
+      res.on('end', () => resolve({ n, enc: res.headers['content-encoding'] }));
+    }).on('error', reject);
+  });
+  check('the compressed wasm download is under 300 KB', gz.enc === 'gzip' && gz.n < WASM_GZIP_BUDGET, `${gz.n} bytes (${gz.enc})`);
 
   mkdirSync(join(root, 'target/e2e'), { recursive: true });
   await page.screenshot({ path: join(root, 'target/e2e/page.png'), fullPage: true });
   const benign = consoleErrors.filter((e) => !/favicon/.test(e));
   check('no console errors', benign.length === 0, benign.join(' | '));
-  writeFileSync(join(root, 'target/e2e/timing.json'), JSON.stringify({ wallMs, ...timing, wasmBytes: wasm.bytes }, null, 2));
+  writeFileSync(join(root, 'target/e2e/timing.json'), JSON.stringify({ wallMs, ...timing, wasmBytes: wasm.bytes, wasmGzipBytes: gz.n }, null, 2));
 } finally {
   await context.close();
   proc.kill('SIGTERM');
