@@ -237,10 +237,20 @@ function showResult(text, source, extra) {
   setStatus(`${source === 'local' ? 'Browser' : 'Server'} run done: ${result.summary.steps} steps${extra ? `, ${extra}` : ''}. ${result.warnings.join(' ')}`);
 }
 
+// Canvases are drawn at their displayed size (CSS pixels), so that the plot's text
+// keeps a readable size on a phone instead of being scaled down with the picture.
+function fitCanvas(c) {
+  if (!c.dataset.aspect) c.dataset.aspect = String(c.height / c.width);
+  const w = Math.max(280, Math.round(c.clientWidth || c.width));
+  const h = Math.round(w * Number(c.dataset.aspect) * (w < 500 ? 1.3 : 1));
+  if (c.width !== w || c.height !== h) { c.width = w; c.height = h; }
+  return c;
+}
+
 function drawPlots(cursor) {
   if (!view) return;
   for (const [id, kind] of [['plot-abs', 'abs-errors'], ['plot-rel', 'rel-errors'], ['plot-hint', 'internal-forces'], ['plot-lyapunov', 'lyapunov']]) {
-    view.draw($(id), kind, cursor);
+    view.draw(fitCanvas($(id)), kind, cursor);
   }
 }
 
@@ -474,7 +484,7 @@ async function runSweep() {
     if (!r.ok) throw new Error(await problemText(r));
     const text = await r.text();
     window.coopsimSweep = JSON.parse(text);
-    draw_sweep_plot($('plot-sweep'), text, 0, $('sweep-quantity').value);
+    draw_sweep_plot(fitCanvas($('plot-sweep')), text, 0, $('sweep-quantity').value);
     setStatus(`Sweep job ${job.id} done: ${window.coopsimSweep.succeeded} of ${window.coopsimSweep.runs} runs succeeded.`);
   } catch (e) {
     setStatus(`Sweep failed: ${e.message}`);
@@ -547,7 +557,7 @@ async function main() {
   $('run-server').addEventListener('click', runServer);
   $('run-sweep').addEventListener('click', runSweep);
   $('sweep-quantity').addEventListener('change', () => {
-    if (window.coopsimSweep) draw_sweep_plot($('plot-sweep'), JSON.stringify(window.coopsimSweep), 0, $('sweep-quantity').value);
+    if (window.coopsimSweep) draw_sweep_plot(fitCanvas($('plot-sweep')), JSON.stringify(window.coopsimSweep), 0, $('sweep-quantity').value);
   });
   $('scrub').addEventListener('input', () => scrubTo(Number($('scrub').value)));
   $('play').addEventListener('click', () => {
@@ -572,6 +582,11 @@ async function main() {
     try { await navigator.clipboard.writeText(url); setStatus('Link copied.'); } catch (e) { setStatus(url); }
   });
   enableViewRotation();
+  let resizeTimer = null;
+  window.addEventListener('resize', () => {
+    clearTimeout(resizeTimer);
+    resizeTimer = setTimeout(() => { if (view) scrubTo(Number($('scrub').value)); }, 150);
+  });
 
   const m = location.hash.match(/^#scenario=(.+)$/);
   let loaded = false;

@@ -87,6 +87,7 @@ async function inkPixels(page, id) {
   }, id);
 }
 
+mkdirSync(join(root, 'target/e2e'), { recursive: true });
 const { proc, base, tmp } = await startServer();
 const userDir = mkdtempSync(join(tmpdir(), 'coopsim-chromium-'));
 const context = await chromium.launchPersistentContext(userDir, {
@@ -166,6 +167,25 @@ try {
   compareFinal('server run equals native coopsim run', server, nativeResult(scenario2, tmp));
   check('server run draws the plots', (await inkPixels(page, 'plot-hint')) > MIN_INK_PIXELS);
 
+  // A sweep on the server, plotted against the swept parameter.
+  await page.click('#sweep-panel summary');
+  await page.fill('#sweep-path', '/controller/sigma/0');
+  await page.fill('#sweep-values', '0, 0.5, 1');
+  await page.click('#run-sweep');
+  await page.waitForFunction(() => window.coopsimSweep && window.coopsimSweep.runs === 3, null, { timeout: TIMEOUT_MS });
+  const sweep = await page.evaluate(() => window.coopsimSweep);
+  check('a server sweep completes', sweep.succeeded === 3, `${sweep.succeeded} of ${sweep.runs}`);
+  check('the sweep is plotted', (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS);
+
+  // Phone-sized screen: the plots redraw at the narrow width.
+  await page.setViewportSize({ width: 390, height: 844 });
+  await page.waitForTimeout(400);
+  const narrow = await page.evaluate(() => document.getElementById('plot-abs').width);
+  check('plots redraw at a phone width', narrow <= 390 && (await inkPixels(page, 'plot-abs')) > MIN_INK_PIXELS, `${narrow} px wide`);
+  await page.screenshot({ path: join(root, 'target/e2e/phone.png'), fullPage: false });
+  await page.setViewportSize({ width: 1280, height: 1800 });
+  await page.waitForTimeout(400);
+
   // Invalid input: the validator's message appears next to the field, runs are disabled.
   await page.fill('#object_mass', '-2');
   await page.dispatchEvent('#object_mass', 'change');
@@ -200,7 +220,6 @@ try {
   });
   check('the compressed wasm download is under 300 KB', gz.enc === 'gzip' && gz.n < WASM_GZIP_BUDGET, `${gz.n} bytes (${gz.enc})`);
 
-  mkdirSync(join(root, 'target/e2e'), { recursive: true });
   await page.screenshot({ path: join(root, 'target/e2e/page.png'), fullPage: true });
   const benign = consoleErrors.filter((e) => !/favicon/.test(e));
   check('no console errors', benign.length === 0, benign.join(' | '));
