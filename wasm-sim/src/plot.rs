@@ -66,11 +66,14 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
-    let pad = if hi > lo {
-        0.05 * (hi - lo)
-    } else {
-        lo.abs().max(1e-12) * 0.1 + 1e-12
-    };
+    let mag = lo.abs().max(hi.abs());
+    if hi - lo <= 1e-7 * mag || hi - lo < 1e-300 {
+        // Constant up to rounding (e.g. a relative orientation error that never moves):
+        // show it as a flat line on a readable axis, not the rounding noise.
+        let pad = (1e-3 * mag).max(1e-12);
+        return (lo - pad, hi + pad);
+    }
+    let pad = 0.05 * (hi - lo);
     (lo - pad, hi + pad)
 }
 
@@ -105,7 +108,7 @@ fn panel<DB: DrawingBackend>(
         .caption(caption, ("sans-serif", size + 2))
         .margin(size / 2)
         .x_label_area_size(size * 3)
-        .y_label_area_size(size * 5)
+        .y_label_area_size(size * 6)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|e| e.to_string())?;
     let y_fmt = tick_formatter(y0, y1);
@@ -331,7 +334,7 @@ pub fn draw_sweep<DB: DrawingBackend>(
         )
         .margin(size / 2)
         .x_label_area_size(size * 3)
-        .y_label_area_size(size * 5)
+        .y_label_area_size(size * 6)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|e| e.to_string())?;
     let y_fmt = tick_formatter(y0, y1);
@@ -366,6 +369,9 @@ mod tests {
         assert_eq!(tick_formatter(0.0, 4.0)(&2.0), "2.0");
         assert_eq!(tick_formatter(0.0, 1e-6)(&5e-7), "5.0e-7");
         assert_eq!(tick_formatter(-3.0, 3.0)(&0.0), "0");
+        // A value constant up to rounding gets a readable axis around it.
+        let (lo, hi) = range([0.069813170079, 0.069813170080].into_iter());
+        assert!(lo < 0.06975 && hi > 0.06987, "{lo} {hi}");
     }
 
     #[test]
