@@ -6,6 +6,7 @@
 
 use coopsim_api::{SimResult, SweepResult};
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 /// The figures of a run.
@@ -93,17 +94,18 @@ fn line(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>, dash
     }
 }
 
-fn panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A captioned chart with labelled axes, sized for the area (one style for all figures).
+fn axes<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
     caption: &str,
     x_label: &str,
     y_label: &str,
-    lines: &[Line],
-    cursor: Option<f64>,
-) -> Result<(), PlotError> {
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+) -> Result<Chart<'a, DB>, PlotError> {
     let size = font_size(area.dim_in_pixel());
-    let (x0, x1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)));
-    let (y0, y1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)));
     let mut chart = ChartBuilder::on(area)
         .caption(caption, ("sans-serif", size + 2))
         .margin(size / 2)
@@ -123,6 +125,21 @@ fn panel<DB: DrawingBackend>(
         .y_label_formatter(&y_fmt)
         .draw()
         .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    caption: &str,
+    x_label: &str,
+    y_label: &str,
+    lines: &[Line],
+    cursor: Option<f64>,
+) -> Result<(), PlotError> {
+    let size = font_size(area.dim_in_pixel());
+    let x = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)));
+    let (y0, y1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)));
+    let mut chart = axes(area, caption, x_label, y_label, x, (y0, y1))?;
     for l in lines {
         let color = l.color;
         if l.dashed {
@@ -324,29 +341,10 @@ pub fn draw_sweep<DB: DrawingBackend>(
         })
         .collect();
     points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let size = font_size(root.dim_in_pixel());
-    let (x0, x1) = range(points.iter().map(|p| p.0));
-    let (y0, y1) = range(points.iter().map(|p| p.1));
-    let mut chart = ChartBuilder::on(root)
-        .caption(
-            format!("{quantity} against {name}"),
-            ("sans-serif", size + 2),
-        )
-        .margin(size / 2)
-        .x_label_area_size(size * 3)
-        .y_label_area_size(size * 6)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| e.to_string())?;
-    let y_fmt = tick_formatter(y0, y1);
-    chart
-        .configure_mesh()
-        .x_desc(name)
-        .y_desc(quantity)
-        .label_style(("sans-serif", size))
-        .axis_desc_style(("sans-serif", size))
-        .y_label_formatter(&y_fmt)
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let x = range(points.iter().map(|p| p.0));
+    let y = range(points.iter().map(|p| p.1));
+    let caption = format!("{quantity} against {name}");
+    let mut chart = axes(root, &caption, &name, quantity, x, y)?;
     let blue = AXIS_COLORS[2];
     chart
         .draw_series(points.iter().map(|&p| Circle::new(p, 3, blue.filled())))
