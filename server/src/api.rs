@@ -7,7 +7,7 @@ use crate::store::JobRecord;
 use crate::time::rfc3339;
 use axum::Json;
 use axum::extract::{Path, Query, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use coopsim_api::{
@@ -255,7 +255,6 @@ async fn create_job(
             )
         })??;
     let rec = m.submit(sub).await.map_err(|e| match e {
-        SubmitError::Invalid(v) => ApiError::validation(v),
         SubmitError::QueueFull { retry_after_s } => {
             let mut e = ApiError::new(
                 StatusCode::TOO_MANY_REQUESTS,
@@ -972,9 +971,8 @@ pub async fn api_not_found(uri: axum::http::Uri) -> ApiError {
     ApiError::not_found(format!("no route {}", uri.path()))
 }
 
-/// 405 with the allowed methods left to the router.
-pub async fn method_not_allowed(headers: HeaderMap, uri: axum::http::Uri) -> ApiError {
-    let _ = headers;
+/// 405 for a known route with another method.
+pub async fn method_not_allowed(uri: axum::http::Uri) -> ApiError {
     ApiError::new(
         StatusCode::METHOD_NOT_ALLOWED,
         "method-not-allowed",

@@ -13,7 +13,6 @@ use crate::store::{JobRecord, JobStore, NewJob, Outcome, StoreError};
 use crate::time::now_ms;
 use coopsim_api::{
     JobError, JobKind, JobStatus, Progress, Scenario, SweepBase, SweepResult, SweepRow, SweepSpec,
-    ValidationErrors,
 };
 use coopsim_sim::{Simulation, sweep};
 use serde::{Deserialize, Serialize};
@@ -105,7 +104,6 @@ pub struct Metrics {
 /// Why a submission was refused.
 #[derive(Debug)]
 pub enum SubmitError {
-    Invalid(ValidationErrors),
     QueueFull { retry_after_s: u64 },
     ShuttingDown,
     Store(StoreError),
