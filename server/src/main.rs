@@ -129,8 +129,15 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
         web_dir: args.web_dir.or(defaults.web_dir),
         shutdown_grace: defaults.shutdown_grace,
     };
-    if config.web_dir.is_none() {
-        tracing::warn!("no web page directory (web/index.html not found): serving the API only");
+    match &config.web_dir {
+        None => {
+            tracing::warn!("no web page directory (web/index.html not found): serving the API only")
+        }
+        Some(dir) if !dir.join("pkg/coopsim_sim.js").exists() => tracing::warn!(
+            "{} has no pkg/ (the page's wasm build): run `bash scripts/build-web.sh` first, or start with `bash scripts/serve.sh`",
+            dir.display()
+        ),
+        Some(_) => {}
     }
     let rt = tokio::runtime::Runtime::new().map_err(|e| Failure {
         message: format!("cannot start the runtime: {e}"),
