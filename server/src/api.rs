@@ -1,7 +1,7 @@
 //! The HTTP API (versioned under `/v1`), documented by the OpenAPI 3.1 document that
 //! utoipa generates from these handlers and the `coopsim-api` types.
 
-use crate::jobs::{ControlError, JobSpec, Manager, Submission, SubmitError, freeze_sweep};
+use crate::jobs::{ControlError, JobSpec, Limits, Manager, Submission, SubmitError, freeze_sweep};
 use crate::problem::{ApiError, JsonBody};
 use crate::store::JobRecord;
 use crate::time::rfc3339;
@@ -129,7 +129,8 @@ fn one(field: impl Into<String>, problem: impl Into<String>) -> ApiError {
 const LABEL_MAX: usize = 200;
 
 /// Resolves a request to what a worker runs (CPU work: called on a blocking thread).
-fn resolve(req: JobRequest, max_runs: usize, max_steps: u64) -> ApiResult<Submission> {
+fn resolve(req: JobRequest, limits: &Limits) -> ApiResult<Submission> {
+    let (max_runs, max_steps) = (limits.max_sweep_runs, limits.max_job_steps);
     if let Some(l) = &req.label
         && l.chars().count() > LABEL_MAX
     {
@@ -243,8 +244,8 @@ async fn create_job(
     if m.is_shutting_down() {
         return Err(ApiError::unavailable("the server is shutting down"));
     }
-    let (max_runs, max_steps) = (m.limits.max_sweep_runs, m.limits.max_job_steps);
-    let sub = tokio::task::spawn_blocking(move || resolve(req, max_runs, max_steps))
+    let limits = m.limits.clone();
+    let sub = tokio::task::spawn_blocking(move || resolve(req, &limits))
         .await
         .map_err(|e| {
             ApiError::new(

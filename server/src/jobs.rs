@@ -36,6 +36,9 @@ pub struct Limits {
     pub max_sweep_runs: usize,
     /// Stored jobs; beyond it the oldest finished ones are pruned.
     pub max_stored_jobs: u64,
+    /// Recorded samples of one run (its result is stored whole: about 1.5 KB of JSON
+    /// per sample).
+    pub max_run_samples: u64,
 }
 
 impl Default for Limits {
@@ -46,6 +49,7 @@ impl Default for Limits {
             max_job_steps: 1_000_000_000,
             max_sweep_runs: 4096,
             max_stored_jobs: 10_000,
+            max_run_samples: 100_000,
         }
     }
 }

@@ -82,6 +82,9 @@ struct ServeArgs {
     /// Jobs kept in the database; beyond it the oldest finished ones are deleted.
     #[arg(long, env = "COOPSIM_MAX_STORED_JOBS", default_value_t = 10_000)]
     max_stored_jobs: u64,
+    /// Recorded samples allowed per run (its whole result is stored).
+    #[arg(long, env = "COOPSIM_MAX_RUN_SAMPLES", default_value_t = 100_000)]
+    max_run_samples: u64,
     /// Directory of the browser page (default: web/ of the source tree when built).
     #[arg(long, env = "COOPSIM_WEB_DIR")]
     web_dir: Option<PathBuf>,
@@ -124,6 +127,7 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
             max_job_steps: args.max_job_steps,
             max_sweep_runs: args.max_sweep_runs,
             max_stored_jobs: args.max_stored_jobs,
+            max_run_samples: args.max_run_samples,
         },
         max_body_bytes: args.max_body_bytes,
         web_dir: args.web_dir.or(defaults.web_dir),

@@ -26,6 +26,7 @@ pub fn limits(workers: usize) -> Limits {
         max_job_steps: 50_000_000,
         max_sweep_runs: 100,
         max_stored_jobs: 10_000,
+        max_run_samples: 100_000,
     }
 }
 
