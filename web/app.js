@@ -539,18 +539,22 @@ async function main() {
     loadScenario(structuredClone(p.scenario), p.description);
   });
   $('apply-json').addEventListener('click', () => {
+    clearErrors();
+    let s;
     try {
-      const s = JSON.parse($('scenario-json').value);
-      const errors = JSON.parse(validate(JSON.stringify(s)));
-      scenario = s;
-      fillForm();
-      $('scenario-json').value = JSON.stringify(s, null, 2);
-      onScenarioChanged();
-      if (errors.length === 0) loadScenario(s, $('preset-description').textContent);
+      s = JSON.parse($('scenario-json').value);
     } catch (e) {
-      clearErrors();
       $('errors').textContent = `The JSON does not parse: ${e.message}`;
+      return;
     }
+    // The edited JSON replaces the scenario only when it is valid; otherwise its errors
+    // are listed under the editor and the form keeps the last valid scenario.
+    const errors = JSON.parse(validate(JSON.stringify(s)));
+    if (errors.length) {
+      $('errors').textContent = errors.map((e) => `${e.field || '(scenario)'}: ${e.problem}`).join('\n');
+      return;
+    }
+    loadScenario(s, $('preset-description').textContent);
   });
   $('run-local').addEventListener('click', runLocal);
   $('cancel').addEventListener('click', cancelLocal);

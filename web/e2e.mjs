@@ -196,6 +196,17 @@ try {
   await page.dispatchEvent('#object_mass', 'change');
   check('fixing the field re-enables the run', !(await page.locator('#run-local').isDisabled()));
 
+  // An invalid edit of the full JSON is listed under the editor and changes nothing.
+  await page.click('#json-panel summary');
+  const jsonBefore = await page.locator('#scenario-json').inputValue();
+  await page.fill('#scenario-json', jsonBefore.replace('"integrator": "rk4"', '"integrator": "rk5"'));
+  await page.click('#apply-json');
+  const jsonErr = await page.locator('#errors').textContent();
+  check('an invalid JSON edit names the field', jsonErr.includes('/sim/integrator') && jsonErr.includes('unknown variant'), JSON.stringify(jsonErr));
+  await page.fill('#scenario-json', jsonBefore);
+  await page.click('#apply-json');
+  check('a valid JSON edit clears the message', (await page.locator('#errors').textContent()) === '');
+
   // The scenario travels in the URL.
   const url = page.url();
   const page2 = await context.newPage();
