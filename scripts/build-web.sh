@@ -10,5 +10,5 @@ echo "== wasm32 build of coopsim-sim"
 cargo build -p coopsim-sim --lib --target wasm32-unknown-unknown --profile wasm-release --locked
 rm -rf web/pkg
 wasm-bindgen --target web --out-dir web/pkg target/wasm32-unknown-unknown/wasm-release/coopsim_sim.wasm
-web/node_modules/.bin/wasm-opt -O3 web/pkg/coopsim_sim_bg.wasm -o web/pkg/coopsim_sim_bg.wasm
+web/node_modules/.bin/wasm-opt -O3 --enable-simd web/pkg/coopsim_sim_bg.wasm -o web/pkg/coopsim_sim_bg.wasm
 echo "== web/pkg: $(wc -c < web/pkg/coopsim_sim_bg.wasm) bytes of wasm, $(gzip -9c web/pkg/coopsim_sim_bg.wasm | wc -c) gzipped"
