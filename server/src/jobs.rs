@@ -305,7 +305,17 @@ impl Manager {
         if let Some(l) = self.live_job(id) {
             l.cancel.store(CANCEL_USER, Ordering::SeqCst);
         }
-        self.queue.lock().unwrap().retain(|&j| j != id);
+        let was_queued = {
+            let mut q = self.queue.lock().unwrap();
+            let before = q.len();
+            q.retain(|&j| j != id);
+            q.len() < before
+        };
+        if was_queued {
+            // It will never start, so nothing else drops its live entry (and with it the
+            // event streams that follow it).
+            self.live.lock().unwrap().remove(&id);
+        }
         let store = self.store.clone();
         let found = blocking(move || store.delete(id))
             .await

@@ -284,6 +284,32 @@ async fn running_job_stops_within_100_ms_of_cancel() {
         .await;
     assert_eq!((st, j["status"].as_str()), (202, Some("cancelled")));
     assert!(j["started_at"].is_null());
+    // Deleting a queued job ends the event streams that follow it.
+    let doomed = s.submit(&short("consistent", 1.0)).await;
+    let mut events = s
+        .http
+        .get(s.url(&format!("/v1/jobs/{doomed}/events")))
+        .send()
+        .await
+        .unwrap();
+    let first = events.chunk().await.unwrap().unwrap();
+    assert!(std::str::from_utf8(&first).unwrap().contains("progress"));
+    let r = s
+        .http
+        .delete(s.url(&format!("/v1/jobs/{doomed}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    let rest = tokio::time::timeout(WAIT, async {
+        while events.chunk().await.unwrap().is_some() {}
+    })
+    .await;
+    assert!(
+        rest.is_ok(),
+        "the event stream of a deleted job did not end"
+    );
+    assert_eq!(s.get(&format!("/v1/jobs/{doomed}")).await.0, 404);
     s.post(&format!("/v1/jobs/{long}/cancel"), &json!({})).await;
     s.wait_terminal(long).await;
     s.stop().await;
