@@ -292,7 +292,7 @@ const PAGE_MAX: u32 = 500;
         ("offset" = Option<u64>, Query, description = "Jobs to skip (default 0)"),
     ),
     responses(
-        (status = 200, body = JobList),
+        (status = 200, description = "A page of jobs", body = JobList),
         (status = 400, description = "Bad query parameter", body = Problem, content_type = "application/problem+json"),
     )
 )]
@@ -360,7 +360,7 @@ async fn list_jobs(
     get, path = "/v1/jobs/{id}", tag = "jobs",
     params(("id" = u64, Path, description = "Job id")),
     responses(
-        (status = 200, body = Job),
+        (status = 200, description = "The job", body = Job),
         (status = 400, description = "Bad id", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
     )
@@ -804,7 +804,7 @@ fn preset_info(p: &presets::Preset) -> PresetInfo {
 }
 
 /// The built-in presets, with what each shows and which equations.
-#[utoipa::path(get, path = "/v1/presets", tag = "catalogue", responses((status = 200, body = Vec<PresetInfo>)))]
+#[utoipa::path(get, path = "/v1/presets", tag = "catalogue", responses((status = 200, description = "The presets", body = Vec<PresetInfo>)))]
 async fn list_presets() -> Json<Vec<PresetInfo>> {
     Json(presets::presets().iter().map(preset_info).collect())
 }
@@ -814,7 +814,7 @@ async fn list_presets() -> Json<Vec<PresetInfo>> {
     get, path = "/v1/presets/{name}", tag = "catalogue",
     params(("name" = String, Path, description = "Preset name")),
     responses(
-        (status = 200, body = PresetDetail),
+        (status = 200, description = "The preset and its scenario", body = PresetDetail),
         (status = 404, description = "No such preset", body = Problem, content_type = "application/problem+json"),
     )
 )]
@@ -886,7 +886,7 @@ async fn scenario_schema() -> Response {
 }
 
 /// Liveness and readiness: 200 when the store answers, 503 otherwise.
-#[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, body = Object), (status = 503, body = Problem, content_type = "application/problem+json")))]
+#[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, description = "Healthy", body = Object), (status = 503, description = "Unhealthy or shutting down", body = Problem, content_type = "application/problem+json")))]
 async fn healthz(State(s): State<AppState>) -> ApiResult<Json<serde_json::Value>> {
     let store = s.manager.store.clone();
     tokio::task::spawn_blocking(move || store.counts())

@@ -518,6 +518,18 @@ async fn openapi_is_3_1_covers_every_route_and_refs_resolve() {
             "{m} {p} has no responses"
         );
     }
+    // OpenAPI 3.1 requires a description on every response object (checked once with
+    // openapi-spec-validator, which found them missing; this keeps them there).
+    for (p, item) in paths {
+        for (m, op) in item.as_object().unwrap() {
+            for (code, resp) in op["responses"].as_object().unwrap() {
+                assert!(
+                    resp["description"].as_str().is_some_and(|d| !d.is_empty()),
+                    "{m} {p} response {code} has no description"
+                );
+            }
+        }
+    }
     let documented: usize = paths.values().map(|v| v.as_object().unwrap().len()).sum();
     assert_eq!(
         documented,
