@@ -343,10 +343,10 @@ async fn list_jobs(
             }
         }
     }
-    let store = s.manager.store.clone();
-    let (rows, total) = tokio::task::spawn_blocking(move || store.list(status, limit, offset))
-        .await
-        .map_err(|e| ApiError::unavailable(e.to_string()))??;
+    let (rows, total) = s
+        .manager
+        .with_store(move |store| store.list(status, limit, offset))
+        .await?;
     Ok(Json(JobList {
         jobs: rows.into_iter().map(|r| job_view(&s.manager, r)).collect(),
         total,
@@ -423,10 +423,10 @@ async fn finished_result(s: &AppState, id: u64) -> ApiResult<(JobRecord, String)
         };
         return Err(ApiError::conflict(why));
     }
-    let store = s.manager.store.clone();
-    let text = tokio::task::spawn_blocking(move || store.result(id))
-        .await
-        .map_err(|e| ApiError::unavailable(e.to_string()))??
+    let text = s
+        .manager
+        .with_store(move |store| store.result(id))
+        .await?
         .ok_or_else(|| ApiError::not_found(format!("job {id} has no stored result")))?;
     Ok((rec, text))
 }
@@ -779,8 +779,7 @@ async fn job_events(
                                 Some((Ok(ev), (Phase::Follow, rx, shutdown, m)))
                             } else {
                                 // The job ended: its final status is in the store.
-                                let store = m.store.clone();
-                                let rec = tokio::task::spawn_blocking(move || store.get(id)).await.ok()?.ok()??;
+                                let rec = m.with_store(move |store| store.get(id)).await.ok()??;
                                 let job = job_view(&m, rec);
                                 Some((Ok(status_event(&job)), (Phase::Done, None, shutdown, m)))
                             }
@@ -888,10 +887,7 @@ async fn scenario_schema() -> Response {
 /// Liveness and readiness: 200 when the store answers, 503 otherwise.
 #[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, description = "Healthy", body = Object), (status = 503, description = "Unhealthy or shutting down", body = Problem, content_type = "application/problem+json")))]
 async fn healthz(State(s): State<AppState>) -> ApiResult<Json<serde_json::Value>> {
-    let store = s.manager.store.clone();
-    tokio::task::spawn_blocking(move || store.counts())
-        .await
-        .map_err(|e| ApiError::unavailable(e.to_string()))??;
+    s.manager.with_store(|store| store.counts()).await?;
     if s.manager.is_shutting_down() {
         return Err(ApiError::unavailable("the server is shutting down"));
     }
@@ -903,10 +899,7 @@ async fn healthz(State(s): State<AppState>) -> ApiResult<Json<serde_json::Value>
 /// Prometheus metrics: jobs by status, simulated seconds, steps and steps per second.
 #[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, description = "Prometheus text format 0.0.4", body = String, content_type = "text/plain")))]
 async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
-    let store = s.manager.store.clone();
-    let counts = tokio::task::spawn_blocking(move || store.counts())
-        .await
-        .map_err(|e| ApiError::unavailable(e.to_string()))??;
+    let counts = s.manager.with_store(|store| store.counts()).await?;
     let m = &s.manager.metrics;
     let steps = m.steps_total.load(Ordering::Relaxed);
     let busy = m.busy_us_total.load(Ordering::Relaxed) as f64 * 1e-6;

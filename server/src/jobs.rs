@@ -136,15 +136,6 @@ pub struct Manager {
     idle: Notify,
 }
 
-/// Runs store calls on the blocking pool.
-async fn blocking<T: Send + 'static>(
-    f: impl FnOnce() -> Result<T, StoreError> + Send + 'static,
-) -> Result<T, StoreError> {
-    tokio::task::spawn_blocking(f)
-        .await
-        .map_err(|e| StoreError(format!("store task failed: {e}")))?
-}
-
 fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
     p.downcast_ref::<&str>()
         .map(|s| s.to_string())
@@ -188,6 +179,17 @@ impl Manager {
         });
         tokio::spawn(m.clone().dispatch());
         Ok(m)
+    }
+
+    /// Runs a store call on the blocking pool (the store is synchronous).
+    pub async fn with_store<T: Send + 'static>(
+        &self,
+        f: impl FnOnce(&dyn JobStore) -> Result<T, StoreError> + Send + 'static,
+    ) -> Result<T, StoreError> {
+        let store = self.store.clone();
+        tokio::task::spawn_blocking(move || f(&*store))
+            .await
+            .map_err(|e| StoreError(format!("store task failed: {e}")))?
     }
 
     fn live_job(&self, id: u64) -> Option<Arc<LiveJob>> {
@@ -234,15 +236,15 @@ impl Manager {
             spec: serde_json::to_string(&sub.spec).expect("a job spec serialises"),
             progress: sub.progress,
         };
-        let store = self.store.clone();
         let keep = self.limits.max_stored_jobs;
-        let rec = blocking(move || {
-            let rec = store.insert(&job, now_ms())?;
-            store.prune(keep)?;
-            Ok(rec)
-        })
-        .await
-        .map_err(SubmitError::Store)?;
+        let rec = self
+            .with_store(move |store| {
+                let rec = store.insert(&job, now_ms())?;
+                store.prune(keep)?;
+                Ok(rec)
+            })
+            .await
+            .map_err(SubmitError::Store)?;
         self.live
             .lock()
             .unwrap()
@@ -265,15 +267,15 @@ impl Manager {
     /// Cancels a job: a queued one at once, a running one within one observer period
     /// (32 steps, well under 100 ms).
     pub async fn cancel(self: &Arc<Self>, id: u64) -> Result<JobRecord, ControlError> {
-        let store = self.store.clone();
-        let rec = blocking(move || store.get(id))
+        let rec = self
+            .with_store(move |store| store.get(id))
             .await
             .map_err(ControlError::Store)?
             .ok_or(ControlError::NotFound)?;
         match rec.status {
             JobStatus::Queued => {
-                let store = self.store.clone();
-                let ok = blocking(move || store.cancel_queued(id, now_ms()))
+                let ok = self
+                    .with_store(move |store| store.cancel_queued(id, now_ms()))
                     .await
                     .map_err(ControlError::Store)?;
                 if ok {
@@ -293,8 +295,7 @@ impl Manager {
             }
             s => return Err(ControlError::Finished(s)),
         }
-        let store = self.store.clone();
-        blocking(move || store.get(id))
+        self.with_store(move |store| store.get(id))
             .await
             .map_err(ControlError::Store)?
             .ok_or(ControlError::NotFound)
@@ -316,8 +317,8 @@ impl Manager {
             // event streams that follow it).
             self.live.lock().unwrap().remove(&id);
         }
-        let store = self.store.clone();
-        let found = blocking(move || store.delete(id))
+        let found = self
+            .with_store(move |store| store.delete(id))
             .await
             .map_err(ControlError::Store)?;
         if found {
@@ -372,8 +373,10 @@ impl Manager {
     }
 
     async fn run_job(self: Arc<Self>, id: u64, permit: OwnedSemaphorePermit) {
-        let store = self.store.clone();
-        let rec = match blocking(move || store.start(id, now_ms())).await {
+        let rec = match self
+            .with_store(move |store| store.start(id, now_ms()))
+            .await
+        {
             Ok(Some(rec)) => rec,
             Ok(None) => {
                 // Cancelled or deleted while queued.
@@ -406,10 +409,9 @@ impl Manager {
         };
         let wall = started.elapsed();
         let flag = live.cancel.load(Ordering::SeqCst);
-        let store = self.store.clone();
         let write = if flag == CANCEL_SHUTDOWN {
             tracing::info!(job = id, "job interrupted by shutdown: re-queued");
-            blocking(move || store.requeue(id)).await
+            self.with_store(move |store| store.requeue(id)).await
         } else {
             let outcome = if flag == CANCEL_USER {
                 Outcome::Cancelled
@@ -428,7 +430,8 @@ impl Manager {
                 "job finished"
             );
             self.metrics.jobs_finished.fetch_add(1, Ordering::Relaxed);
-            blocking(move || store.finish(id, outcome, &progress, now_ms()).map(|_| ())).await
+            self.with_store(move |store| store.finish(id, outcome, &progress, now_ms()).map(|_| ()))
+                .await
         };
         if let Err(e) = write {
             tracing::error!(job = id, error = %e, "cannot record the end of a job");
