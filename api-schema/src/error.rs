@@ -68,6 +68,11 @@ impl From<FieldError> for ValidationErrors {
     }
 }
 
+/// Escapes one JSON-pointer reference token (RFC 6901): `~` as `~0`, `/` as `~1`.
+pub fn escape_token(token: &str) -> String {
+    token.replace('~', "~0").replace('/', "~1")
+}
+
 /// Converts a `serde_path_to_error` path to a JSON pointer.
 pub fn pointer_from_path(path: &serde_path_to_error::Path) -> String {
     use serde_path_to_error::Segment;
@@ -77,7 +82,7 @@ pub fn pointer_from_path(path: &serde_path_to_error::Path) -> String {
             Segment::Seq { index } => out.push_str(&format!("/{index}")),
             Segment::Map { key } | Segment::Enum { variant: key } => {
                 out.push('/');
-                out.push_str(&key.replace('~', "~0").replace('/', "~1"));
+                out.push_str(&escape_token(key));
             }
             Segment::Unknown => out.push_str("/?"),
         }

@@ -159,22 +159,9 @@ fn resolve(req: JobRequest, limits: &Limits) -> ApiResult<Submission> {
                 ),
             ));
         }
-        let b = &spec.base;
-        let base = sweep::resolve_base(
-            b.scenario.as_ref(),
-            b.preset.as_deref(),
-            b.overrides.as_ref(),
-            "/sweep/base",
-        )
-        .map_err(ApiError::validation)?;
-        let duration: f64 = plan
-            .runs
-            .iter()
-            .filter_map(|r| r.scenario.as_ref().ok())
-            .map(|s| s.sim.duration)
-            .sum();
+        let duration = plan.simulated_duration();
         return Ok(Submission {
-            name: plan.name.clone(),
+            name: plan.name,
             label: req.label,
             progress: Progress {
                 simulated_duration: duration,
@@ -182,7 +169,7 @@ fn resolve(req: JobRequest, limits: &Limits) -> ApiResult<Submission> {
                 ..Progress::default()
             },
             spec: JobSpec::Sweep {
-                sweep: freeze_sweep(spec, base.value),
+                sweep: freeze_sweep(spec, plan.base),
             },
         });
     }
@@ -536,12 +523,7 @@ fn csv_cell(v: &serde_json::Value) -> String {
 }
 
 fn sweep_csv(r: &SweepResult) -> String {
-    let columns: Vec<String> = r
-        .rows
-        .iter()
-        .find_map(|row| row.summary.as_ref())
-        .map(|s| sweep::scalar_columns(s).into_iter().map(|c| c.0).collect())
-        .unwrap_or_default();
+    let columns = sweep::column_names(r);
     let mut head = vec!["index".to_string(), "status".to_string()];
     head.extend(
         r.parameters
@@ -698,12 +680,7 @@ async fn get_plot(
                     if param >= r.parameters.len() {
                         return Err(ApiError::bad_parameter("?parameter", format!("the sweep has {} parameters", r.parameters.len())));
                     }
-                    let known: Vec<String> = r
-                        .rows
-                        .iter()
-                        .find_map(|x| x.summary.as_ref())
-                        .map(|x| sweep::scalar_columns(x).into_iter().map(|c| c.0).collect())
-                        .unwrap_or_default();
+                    let known = sweep::column_names(&r);
                     if !known.contains(&name) {
                         return Err(ApiError::not_found(format!("no sweep column {name:?}; known: {}", known.join(", "))));
                     }

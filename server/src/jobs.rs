@@ -578,7 +578,7 @@ impl Manager {
             .iter()
             .map(|r| r.scenario.as_ref().map_or(0.0, |s| s.sim.duration))
             .collect();
-        let all: f64 = durations.iter().sum();
+        let all = plan.simulated_duration();
         // Progress: finished runs' simulated time plus the running ones' current time.
         let tracker = Arc::new(Mutex::new((0.0_f64, 0_u32, HashMap::<u32, f64>::new())));
         let publish_all = {

@@ -9,31 +9,33 @@
 use crate::presets;
 use crate::rng::Rng;
 use crate::simulation::Simulation;
+use coopsim_api::error::escape_token;
 use coopsim_api::{
     Aggregate, FieldError, GridAxis, MonteCarloSpec, PerturbationMode, Scenario, SimResult,
-    SweepRow, SweepRunSummary, SweepSpec, ValidationErrors,
+    SweepResult, SweepRow, SweepRunSummary, SweepSpec, ValidationErrors,
 };
 use serde_json::Value;
 use std::collections::BTreeMap;
 
-/// Escapes one JSON-pointer reference token (RFC 6901).
-pub fn escape_token(token: &str) -> String {
-    token.replace('~', "~0").replace('/', "~1")
-}
-
 fn err(field: impl Into<String>, problem: impl Into<String>) -> ValidationErrors {
     ValidationErrors::one(FieldError::new(field, problem))
+}
+
+fn check_pointer(pointer: &str) -> Result<(), String> {
+    if pointer.starts_with('/') {
+        Ok(())
+    } else {
+        Err(format!(
+            "{pointer:?} is not a JSON pointer into the scenario (it must start with '/', e.g. \"/controller/sigma/0\")"
+        ))
+    }
 }
 
 /// Sets the value at `pointer` in `doc`. The parent must exist; the last token may
 /// name a new key of an object (so optional fields can be added) but not a new array
 /// element.
 pub fn set_pointer(doc: &mut Value, pointer: &str, value: Value) -> Result<(), String> {
-    if pointer.is_empty() || !pointer.starts_with('/') {
-        return Err(format!(
-            "{pointer:?} is not a JSON pointer into the scenario (it must start with '/', e.g. \"/controller/sigma/0\")"
-        ));
-    }
+    check_pointer(pointer)?;
     let (parent_ptr, last) = pointer.rsplit_once('/').expect("starts with '/'");
     let last = last.replace("~1", "/").replace("~0", "~");
     let parent = doc
@@ -171,6 +173,8 @@ pub struct SweepRun {
 #[derive(Debug, Clone)]
 pub struct SweepPlan {
     pub name: Option<String>,
+    /// The resolved base scenario (preset and overrides applied), as JSON.
+    pub base: Value,
     pub parameters: Vec<String>,
     pub runs: Vec<SweepRun>,
 }
@@ -184,6 +188,15 @@ impl SweepPlan {
             .map(|s| s.sim.steps())
             .sum()
     }
+
+    /// Simulated time of all valid runs [s].
+    pub fn simulated_duration(&self) -> f64 {
+        self.runs
+            .iter()
+            .filter_map(|r| r.scenario.as_ref().ok())
+            .map(|s| s.sim.duration)
+            .sum()
+    }
 }
 
 /// Expands a sweep (at `/sweep` of the request) to at most `max_runs` runs.
@@ -195,23 +208,22 @@ pub fn expand_sweep(spec: &SweepSpec, max_runs: usize) -> Result<SweepPlan, Vali
         b.overrides.as_ref(),
         "/sweep/base",
     )?;
-    let name = base.scenario.name.clone();
-    match (&spec.grid, &spec.monte_carlo) {
-        (Some(axes), None) => expand_grid(&base.value, axes, max_runs).map(|(p, r)| SweepPlan {
-            name,
-            parameters: p,
-            runs: r,
-        }),
-        (None, Some(mc)) => expand_monte_carlo(&base.value, mc, max_runs).map(|(p, r)| SweepPlan {
-            name,
-            parameters: p,
-            runs: r,
-        }),
-        _ => Err(err(
-            "/sweep",
-            "give exactly one of \"grid\" (a list of axes) or \"monte_carlo\"",
-        )),
-    }
+    let (parameters, runs) = match (&spec.grid, &spec.monte_carlo) {
+        (Some(axes), None) => expand_grid(&base.value, axes, max_runs)?,
+        (None, Some(mc)) => expand_monte_carlo(&base.value, mc, max_runs)?,
+        _ => {
+            return Err(err(
+                "/sweep",
+                "give exactly one of \"grid\" (a list of axes) or \"monte_carlo\"",
+            ));
+        }
+    };
+    Ok(SweepPlan {
+        name: base.scenario.name,
+        base: base.value,
+        parameters,
+        runs,
+    })
 }
 
 fn check_paths<'a>(
@@ -220,14 +232,7 @@ fn check_paths<'a>(
 ) -> Result<Vec<String>, ValidationErrors> {
     let mut seen: Vec<String> = Vec::new();
     for (field, path) in paths {
-        if !path.starts_with('/') {
-            return Err(err(
-                field,
-                format!(
-                    "{path:?} is not a JSON pointer into the scenario (it must start with '/', e.g. \"/controller/sigma/0\")"
-                ),
-            ));
-        }
+        check_pointer(path).map_err(|p| err(field.clone(), p))?;
         if base.pointer(path).is_none() {
             return Err(err(
                 field,
@@ -450,6 +455,15 @@ pub fn summarize(r: &SimResult) -> SweepRunSummary {
         max_lyapunov_increase: r.summary.max_lyapunov_increase,
         warnings: r.warnings.clone(),
     }
+}
+
+/// The names of the scalar columns of a sweep's table (empty when no run succeeded).
+pub fn column_names(r: &SweepResult) -> Vec<String> {
+    r.rows
+        .iter()
+        .find_map(|row| row.summary.as_ref())
+        .map(|s| scalar_columns(s).into_iter().map(|c| c.0).collect())
+        .unwrap_or_default()
 }
 
 /// The scalar columns of the sweep table, by name.
