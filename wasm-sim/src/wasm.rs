@@ -49,15 +49,12 @@ pub fn validate(scenario_json: &str) -> String {
 /// `progress(t, duration)` is called about every 1 % of the run; return `false` to stop.
 #[wasm_bindgen]
 pub fn run(scenario_json: &str, progress: &js_sys::Function) -> Result<String, JsError> {
-    let scenario = coopsim_api::parse_scenario(scenario_json).map_err(js_err)?;
-    let sim = Simulation::new(&scenario).map_err(js_err)?;
     let mut next = 0.0;
-    let step = scenario.sim.duration / 100.0;
-    let result = sim.run(&mut |t: f64, d: f64| {
+    let result = crate::run_json(scenario_json, &mut |t: f64, d: f64| {
         if t < next {
             return true;
         }
-        next = t + step;
+        next = t + d / 100.0;
         progress
             .call2(&JsValue::NULL, &JsValue::from_f64(t), &JsValue::from_f64(d))
             .map(|v| v.as_bool() != Some(false))
