@@ -142,6 +142,20 @@ pub enum JobKind {
     Sweep,
 }
 
+impl JobKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobKind::Run => "run",
+            JobKind::Sweep => "sweep",
+        }
+    }
+    pub fn parse(s: &str) -> Option<JobKind> {
+        [JobKind::Run, JobKind::Sweep]
+            .into_iter()
+            .find(|k| k.as_str() == s)
+    }
+}
+
 /// The life of a job: `queued -> running -> succeeded | failed | cancelled`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

@@ -418,11 +418,7 @@ impl Manager {
             } else {
                 outcome
             };
-            let status = match &outcome {
-                Outcome::Succeeded { .. } => "succeeded",
-                Outcome::Failed { .. } => "failed",
-                Outcome::Cancelled => "cancelled",
-            };
+            let status = outcome.status().as_str();
             tracing::info!(
                 job = id,
                 status,

@@ -67,6 +67,17 @@ pub enum Outcome {
     Cancelled,
 }
 
+impl Outcome {
+    /// The terminal status this outcome records.
+    pub fn status(&self) -> JobStatus {
+        match self {
+            Outcome::Succeeded { .. } => JobStatus::Succeeded,
+            Outcome::Failed { .. } => JobStatus::Failed,
+            Outcome::Cancelled => JobStatus::Cancelled,
+        }
+    }
+}
+
 /// Job persistence.
 pub trait JobStore: Send + Sync + 'static {
     fn insert(&self, job: &NewJob, now_ms: i64) -> StoreResult<JobRecord>;
@@ -141,13 +152,6 @@ fn open(path: &Path) -> StoreResult<Connection> {
     Ok(c)
 }
 
-fn kind_str(k: JobKind) -> &'static str {
-    match k {
-        JobKind::Run => "run",
-        JobKind::Sweep => "sweep",
-    }
-}
-
 fn row_to_record(r: &rusqlite::Row) -> rusqlite::Result<JobRecord> {
     let kind: String = r.get(1)?;
     let status: String = r.get(2)?;
@@ -163,11 +167,7 @@ fn row_to_record(r: &rusqlite::Row) -> rusqlite::Result<JobRecord> {
     };
     Ok(JobRecord {
         id: r.get::<_, i64>(0)? as u64,
-        kind: match kind.as_str() {
-            "run" => JobKind::Run,
-            "sweep" => JobKind::Sweep,
-            _ => return Err(bad("kind", &kind)),
-        },
+        kind: JobKind::parse(&kind).ok_or_else(|| bad("kind", &kind))?,
         status: JobStatus::parse(&status).ok_or_else(|| bad("status", &status))?,
         label: r.get(3)?,
         name: r.get(4)?,
@@ -223,7 +223,7 @@ impl JobStore for SqliteStore {
         let c = self.w();
         c.execute(
             "INSERT INTO jobs (kind, status, label, name, spec, created_ms, progress) VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6)",
-            params![kind_str(job.kind), job.label, job.name, job.spec, now_ms, progress_json(&job.progress)],
+            params![job.kind.as_str(), job.label, job.name, job.spec, now_ms, progress_json(&job.progress)],
         )?;
         let id = c.last_insert_rowid() as u64;
         Self::get_with(&c, id)?.ok_or_else(|| StoreError("inserted job vanished".into()))
@@ -275,10 +275,11 @@ impl JobStore for SqliteStore {
         progress: &Progress,
         now_ms: i64,
     ) -> StoreResult<bool> {
-        let (status, result, code, msg) = match outcome {
-            Outcome::Succeeded { result } => ("succeeded", Some(result), None, None),
-            Outcome::Failed { error } => ("failed", None, Some(error.code), Some(error.message)),
-            Outcome::Cancelled => ("cancelled", None, None, None),
+        let status = outcome.status().as_str();
+        let (result, code, msg) = match outcome {
+            Outcome::Succeeded { result } => (Some(result), None, None),
+            Outcome::Failed { error } => (None, Some(error.code), Some(error.message)),
+            Outcome::Cancelled => (None, None, None),
         };
         let n = self.w().execute(
             "UPDATE jobs SET status = ?2, result = ?3, error_code = ?4, error_msg = ?5, progress = ?6, finished_ms = ?7 WHERE id = ?1 AND status = 'running'",

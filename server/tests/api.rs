@@ -184,15 +184,7 @@ async fn grid_sweep_rows_equal_single_runs_and_aggregates_hold() {
     assert!(agg["min"].as_f64().unwrap() <= agg["mean"].as_f64().unwrap());
     assert!(agg["mean"].as_f64().unwrap() <= max);
     // Sweep table as CSV and a sweep plot.
-    let csv = s
-        .http
-        .get(s.url(&format!("/v1/jobs/{id}/series.csv")))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let csv = s.text(&format!("/v1/jobs/{id}/series.csv")).await;
     assert_eq!(csv.lines().count(), 7);
     assert!(csv.starts_with("index,status,/controller/sigma/0,/controller/kp_ori,"));
     let plot = s
@@ -383,15 +375,7 @@ async fn sse_reports_progress_then_the_final_status() {
         "no intermediate progress: {fractions:?}"
     );
     // A finished job's stream is its final status alone.
-    let text = s
-        .http
-        .get(s.url(&format!("/v1/jobs/{id}/events")))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = s.text(&format!("/v1/jobs/{id}/events")).await;
     let events = parse_sse(&text);
     assert_eq!(events.len(), 1);
     assert_eq!(events[0].0, "status");
@@ -605,15 +589,7 @@ async fn openapi_is_3_1_covers_every_route_and_refs_resolve() {
     assert_eq!(st, 200);
     assert!(p["scenario"]["arms"].is_array() && p["description"].as_str().unwrap().len() > 40);
     assert_eq!(s.get("/healthz").await.0, 200);
-    let metrics = s
-        .http
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = s.text("/metrics").await;
     assert!(metrics.contains("coopsim_jobs{status=\"queued\"} 0"));
     assert!(metrics.contains("# TYPE coopsim_steps_total counter"));
     s.stop().await;

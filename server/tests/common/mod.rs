@@ -63,6 +63,18 @@ impl TestServer {
         )
     }
 
+    /// The body of a GET as text (CSV, SVG, event streams, metrics).
+    pub async fn text(&self, path: &str) -> String {
+        self.http
+            .get(self.url(path))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap()
+    }
+
     pub async fn post(&self, path: &str, body: &Value) -> (u16, Value) {
         let r = self
             .http
