@@ -2,7 +2,9 @@
 # Measures the job service (numbers for BENCHMARKS.md):
 #  1. GET /v1/jobs/{id} latency and throughput with a simulation running on every worker
 #     (wrk, 1 thread, 8 connections, 10 s);
-#  2. a 64-run sweep with 1 worker and with 2 workers (speed-up).
+#  2. a 64-run sweep with 1 worker and with 2 workers (speed-up);
+#  3. cancel latency: cancel request sent to the job's event stream closing with its
+#     final status (the tests assert only a generous bound; the target is 100 ms).
 # Needs wrk (apt-get install -y wrk) and a release build (cargo build --release -p coopsim).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -48,3 +50,21 @@ for ROUND in 1 2 3; do for W in 1 2; do
   echo "round $ROUND workers=$W sweep wall_time_s/succeeded: $WALL  (submit to done: $(python3 -c "print(round($T1-$T0,3))") s)"
   kill "$SERVER_PID"; wait "$SERVER_PID" 2>/dev/null || true
 done; done
+
+echo "== 3. cancel latency (running job, 1 worker)"
+start 1 18300
+for ROUND in 1 2 3 4 5; do
+  ID=$(submit 18300 '{"preset":"inconsistent_pd","overrides":{"/sim/duration":3000}}')
+  until [ "$(status 18300 "$ID")" = running ]; do sleep 0.05; done
+  sleep 0.3
+  # The stream is open before the cancel is sent; it ends with the final status event.
+  curl -sfN "http://127.0.0.1:18300/v1/jobs/$ID/events" >/dev/null &
+  STREAM=$!
+  sleep 0.2
+  T0=$(date +%s.%N)
+  curl -sf -X POST "http://127.0.0.1:18300/v1/jobs/$ID/cancel" -H 'content-type: application/json' -d '{}' >/dev/null
+  wait "$STREAM"
+  T1=$(date +%s.%N)
+  echo "round $ROUND: cancel to final status $(python3 -c "print(round(($T1-$T0)*1000,1))") ms ($(status 18300 "$ID"))"
+done
+kill "$SERVER_PID"; wait "$SERVER_PID" 2>/dev/null || true
