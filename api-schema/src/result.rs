@@ -1,8 +1,9 @@
 //! Result format of one simulation run. Every field is documented with its unit.
 //!
-//! Stacked vectors follow the paper: 12-vectors are `[arm 1 (6); arm 2 (6)]`, wrenches
-//! and twists are `[linear (3); angular (3)]` in world axes; `h_int` is V^+ h (world-axis
-//! components at the object point).
+//! Stacked vectors follow the paper: task-space 12-vectors are `[arm 1 (6); arm 2 (6)]`,
+//! wrenches and twists are `[linear (3); angular (3)]` in world axes; `h_int` is V^+ h
+//! (world-axis components at the object point). Joint-space vectors (`q`, `qd`, `tau`,
+//! `max_abs_torque`) have n_1 + n_2 entries, arm 1 first (`arms[i].n` each).
 
 use serde::{Deserialize, Serialize};
 
@@ -18,12 +19,34 @@ pub struct SimResult {
     /// The scenario's `name` and `description`, echoed.
     pub name: Option<String>,
     pub description: Option<String>,
+    /// The two arms as simulated: model, joints, and the initial configuration used.
+    /// (Empty in results stored by versions before per-arm models.)
+    #[serde(default)]
+    pub arms: Vec<ArmReport>,
     pub summary: Summary,
     /// One entry per `record_dt`, from t = 0 to t = duration.
     pub series: Vec<Sample>,
     /// Things the user should know (unstable sampled force loop, saturated torques,
     /// physically inconsistent link inertias, ...).
     pub warnings: Vec<String>,
+}
+
+/// One arm as simulated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ArmReport {
+    /// The robot: a built-in name, the DH robot's name, or the URDF robot's name.
+    pub model: String,
+    /// Number of joints (degrees of freedom) n of the arm.
+    pub n: usize,
+    /// Joint names, from the base (URDF names; `joint1`... for DH robots).
+    pub joint_names: Vec<String>,
+    /// Joint types, `revolute` or `prismatic`.
+    pub joint_types: Vec<String>,
+    /// Initial joint positions used [rad, m]: as given, or solved by inverse kinematics.
+    pub q0: Vec<f64>,
+    /// `given` (the scenario's q0) or `inverse_kinematics` (solved from `object.pose0`).
+    pub q0_source: String,
 }
 
 /// Summary quantities of the run.
@@ -40,8 +63,8 @@ pub struct Summary {
     pub max_lyapunov_increase: f64,
     /// Largest closed-chain constraint violation over all steps.
     pub max_constraint_drift: Drift,
-    /// Largest |tau_j| over all steps, per joint [N m].
-    pub max_abs_torque: [f64; 12],
+    /// Largest |tau_j| over all steps, per joint [N m, N], n_1 + n_2 values.
+    pub max_abs_torque: Vec<f64>,
     /// Wall-clock time of the simulation [s] (the only non-deterministic field).
     pub wall_time_s: f64,
     /// Number of integration steps taken.
@@ -58,10 +81,10 @@ pub struct Summary {
 pub struct FinalState {
     /// Time [s].
     pub t: f64,
-    /// Joint positions [rad].
-    pub q: [f64; 12],
-    /// Joint velocities [rad/s].
-    pub qd: [f64; 12],
+    /// Joint positions [rad, m], n_1 + n_2 values.
+    pub q: Vec<f64>,
+    /// Joint velocities [rad/s, m/s], n_1 + n_2 values.
+    pub qd: Vec<f64>,
     /// [e_1, e_2] of eq. (21), base frame: [p_id - p_i (m); R_i eps~_i^i (-)].
     pub ee_errors: [[f64; 6]; 2],
     /// p_ad - p_a [m].
@@ -80,8 +103,8 @@ pub struct FinalState {
     pub h_ext: [f64; 6],
     /// Lyapunov function V (44), or V_g (63) under imperfect gravity compensation [J].
     pub lyapunov: f64,
-    /// Joint torques [N m].
-    pub tau: [f64; 12],
+    /// Joint torques [N m, N], n_1 + n_2 values.
+    pub tau: Vec<f64>,
 }
 
 /// How the prediction was obtained.
@@ -93,6 +116,9 @@ pub enum PredictionMethod {
     ClosedFormVirtualStick,
     /// Newton's method on the closed-chain constraint plus (61c), then (62c).
     Numerical,
+    /// Redundant arms, exact gravity compensation: Newton's method on the object pose for
+    /// W K_p e = 0 (the task-space equilibrium), then (26)/(58). Task-space quantities only.
+    NumericalTaskSpace,
 }
 
 /// The paper's steady state.
@@ -104,8 +130,9 @@ pub struct Prediction {
     pub ee_errors: [[f64; 6]; 2],
     /// Predicted internal wrench [N, N m].
     pub h_int: [f64; 6],
-    /// Equilibrium joint positions [rad] (numerical method only).
-    pub q: Option<[f64; 12]>,
+    /// Equilibrium joint positions [rad, m] (joint-space numerical method only: with a
+    /// redundant arm the final configuration depends on the transient).
+    pub q: Option<Vec<f64>>,
 }
 
 /// Closed-chain constraint violation: pose of tool 2 against the pose the rigid grasp
@@ -143,8 +170,8 @@ pub struct EnergyReport {
 pub struct Sample {
     /// Time [s].
     pub t: f64,
-    /// Joint positions [rad].
-    pub q: [f64; 12],
+    /// Joint positions [rad, m], n_1 + n_2 values.
+    pub q: Vec<f64>,
     /// Internal wrench V^+ h [N, N m].
     pub h_int: [f64; 6],
     /// Resultant wrench W h [N, N m].
@@ -161,8 +188,8 @@ pub struct Sample {
     pub lyapunov: f64,
     /// Constraint violation.
     pub constraint_drift: Drift,
-    /// Joint torques [N m].
-    pub tau: [f64; 12],
+    /// Joint torques [N m, N], n_1 + n_2 values.
+    pub tau: Vec<f64>,
     /// Object pose in the world (for animation).
     pub object_position: [f64; 3],
     /// Object orientation quaternion [w, x, y, z].

@@ -5,7 +5,7 @@
 //! `sim.stabilization`) default to the behaviour of the reference simulator.
 
 use crate::ValidationErrors;
-use crate::error::Collector;
+use crate::error::{Collector, escape_token};
 use serde::de::{self, MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::fmt;
@@ -96,7 +96,7 @@ pub struct Scenario {
     pub name: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub description: Option<String>,
-    /// The two arms; arm 1 first.
+    /// The two arms; arm 1 first. They may differ (a 7-joint Panda with a 6-joint UR5).
     pub arms: [ArmSpec; 2],
     pub object: ObjectSpec,
     pub controller: ControllerSpec,
@@ -105,40 +105,82 @@ pub struct Scenario {
 }
 
 /// One arm: its kinematic/dynamic model, where it stands and where its tool is.
+///
+/// Joint-space vectors have the arm's number of joints n (6 for the PUMA 560, 7 for the
+/// Panda, whatever the URDF chain has). Give `q0`, or leave it out for every arm and give
+/// `object.pose0`: the initial configuration is then solved by inverse kinematics (from
+/// `q_seed`, toward which redundancy is resolved) so that the chain closes at t = 0.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ArmSpec {
-    /// `"puma560"` or an inline robot shaped like `puma560.json`.
+    /// A built-in robot (`"puma560"`, `"panda"`, `"ur5"`), an inline DH robot shaped like
+    /// `puma560.json`, or a URDF chain `{"urdf", "base_link", "tip_link", "locked_joints"}`.
     pub model: ArmModelSpec,
-    /// Pose of DH frame 0 in the world.
+    /// Pose of the chain's base in the world: DH frame 0, or the URDF `base_link`.
     pub base: Pose,
-    /// Pose of the tool frame (the paper's end effector) in DH frame 6 (flange).
+    /// Pose of the tool frame (the paper's end effector) in the last DH frame (flange) or
+    /// in the URDF `tip_link`.
     pub tool: Pose,
-    /// Initial joint positions [rad].
-    pub q0: [f64; 6],
-    /// Initial joint velocities [rad/s].
-    pub qd0: [f64; 6],
-    /// Diagonal viscous joint friction F [N m s/rad].
-    pub friction: [f64; 6],
+    /// Initial joint positions [rad, m for prismatic joints], n values; leave out for every
+    /// arm when `object.pose0` is given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q0: Option<Vec<f64>>,
+    /// Starting point of the inverse kinematics of `object.pose0` (n values; default: the
+    /// robot's ready configuration, or the middle of its joint ranges).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_seed: Option<Vec<f64>>,
+    /// Initial joint velocities [rad/s, m/s], n values (default: at rest).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub qd0: Option<Vec<f64>>,
+    /// Diagonal viscous joint friction F [N m s/rad, N s/m], n values (default: the URDF
+    /// `dynamics damping`, zero for DH robots).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<Vec<f64>>,
 }
 
-/// A built-in robot name or an inline robot description.
+/// The arm model: a built-in robot name, an inline DH robot, or a chain of a URDF robot.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema), serde(untagged))]
 pub enum ArmModelSpec {
+    /// `"puma560"` (DH), `"panda"` or `"ur5"` (URDF, with their default chains).
     Builtin(String),
-    Inline(Box<RobotSpec>),
+    /// A serial chain in standard DH convention.
+    Dh(Box<RobotSpec>),
+    /// A chain cut out of a URDF robot description (SPEC section 9).
+    Urdf(Box<UrdfModelSpec>),
+}
+
+impl ArmModelSpec {
+    /// True for the built-in robot of that name (also when given as `{"builtin": name}`).
+    pub fn is_builtin(&self, name: &str) -> bool {
+        match self {
+            ArmModelSpec::Builtin(n) => n == name,
+            ArmModelSpec::Urdf(u) => u.builtin.as_deref() == Some(name) && u.is_plain_builtin(),
+            ArmModelSpec::Dh(_) => false,
+        }
+    }
 }
 
 impl Serialize for ArmModelSpec {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         match self {
             ArmModelSpec::Builtin(name) => s.serialize_str(name),
-            ArmModelSpec::Inline(robot) => robot.serialize(s),
+            ArmModelSpec::Dh(robot) => robot.serialize(s),
+            ArmModelSpec::Urdf(urdf) => urdf.serialize(s),
         }
     }
 }
+
+/// The keys that make a model object a URDF chain rather than a DH robot.
+const URDF_KEYS: [&str; 6] = [
+    "urdf",
+    "urdf_file",
+    "builtin",
+    "base_link",
+    "tip_link",
+    "locked_joints",
+];
 
 impl<'de> Deserialize<'de> for ArmModelSpec {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
@@ -146,22 +188,83 @@ impl<'de> Deserialize<'de> for ArmModelSpec {
         impl<'de> Visitor<'de> for V {
             type Value = ArmModelSpec;
             fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("a built-in robot name (\"puma560\") or an inline robot object")
+                f.write_str(
+                    "a built-in robot name (\"puma560\", \"panda\", \"ur5\"), an inline DH robot object {\"joints\", \"links\"} or a URDF chain {\"urdf\", \"base_link\", \"tip_link\"}",
+                )
             }
             fn visit_str<E: de::Error>(self, v: &str) -> Result<Self::Value, E> {
                 Ok(ArmModelSpec::Builtin(v.to_string()))
             }
-            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Self::Value, A::Error> {
-                let robot = RobotSpec::deserialize(de::value::MapAccessDeserializer::new(map))?;
-                Ok(ArmModelSpec::Inline(Box::new(robot)))
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+                // Buffer the entries, then decide by the keys which shape this is: the
+                // error messages then list the fields of the shape the user meant.
+                let mut entries = serde_json::Map::new();
+                while let Some((k, v)) = map.next_entry::<String, serde_json::Value>()? {
+                    entries.insert(k, v);
+                }
+                let is_urdf = entries.keys().any(|k| URDF_KEYS.contains(&k.as_str()));
+                let value = serde_json::Value::Object(entries);
+                if is_urdf {
+                    UrdfModelSpec::deserialize(value)
+                        .map(|u| ArmModelSpec::Urdf(Box::new(u)))
+                        .map_err(de::Error::custom)
+                } else {
+                    RobotSpec::deserialize(value)
+                        .map(|r| ArmModelSpec::Dh(Box::new(r)))
+                        .map_err(de::Error::custom)
+                }
             }
         }
         d.deserialize_any(V)
     }
 }
 
-/// A serial revolute chain in standard DH convention with link inertial parameters
-/// (the shape of `puma560.json`; documentation-only keys of that file are ignored).
+/// A chain cut out of a URDF robot description (SPEC section 9): the joints on the path
+/// from `base_link` down to `tip_link` are the arm's joints (fixed joints merge links);
+/// every other joint below the first chain joint is locked at its `locked_joints` value
+/// (0 when absent) and the links it carries are merged into the chain.
+///
+/// Give exactly one of `urdf` (the document), `urdf_file` (command line only) or
+/// `builtin` (a built-in URDF robot, whose default chain the other fields override).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct UrdfModelSpec {
+    /// The whole URDF document, `<robot ...> ... </robot>`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub urdf: Option<String>,
+    /// Path of a URDF file, relative to the scenario file. Only the command line reads
+    /// files; the server answers 422.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub urdf_file: Option<String>,
+    /// A built-in URDF robot (`"panda"`, `"ur5"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub builtin: Option<String>,
+    /// First link of the chain (default: the root link of the URDF tree).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_link: Option<String>,
+    /// Last link of the chain; the tool frame is given in it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip_link: Option<String>,
+    /// Joints held at a fixed position [rad, m] (joints below the chain that are not named
+    /// are locked at 0; a chain joint named here adds no degree of freedom).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub locked_joints: Option<std::collections::BTreeMap<String, f64>>,
+}
+
+impl UrdfModelSpec {
+    /// True when only `builtin` is set (the built-in robot with its defaults).
+    pub fn is_plain_builtin(&self) -> bool {
+        self.urdf.is_none()
+            && self.urdf_file.is_none()
+            && self.base_link.is_none()
+            && self.tip_link.is_none()
+            && self.locked_joints.is_none()
+    }
+}
+
+/// A serial chain in standard DH convention with link inertial parameters (the shape of
+/// `puma560.json`; documentation-only keys of that file are ignored), n >= 6 joints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotSpec {
@@ -173,7 +276,8 @@ pub struct RobotSpec {
     pub torque_limits_reference: Option<TorqueLimits>,
 }
 
-/// Standard DH joint: `T_{j-1,j} = Rz(q_j + offset) Tz(d) Tx(a) Rx(alpha)`.
+/// Standard DH joint: `T_{j-1,j} = Rz(q_j + offset) Tz(d) Tx(a) Rx(alpha)` (revolute) or
+/// `Rz(offset) Tz(q_j + d) Tx(a) Rx(alpha)` (prismatic).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct JointSpec {
@@ -228,6 +332,11 @@ pub struct ObjectSpec {
     pub inertia: [[f64; 3]; 3],
     /// Pose of each arm's tool frame in the object frame (rigid grasp).
     pub grasps: [Pose; 2],
+    /// Initial pose of the object in the world. When given, the arms give no `q0`: their
+    /// initial configurations are solved by inverse kinematics so that both tool frames
+    /// sit at their grasps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose0: Option<Pose>,
 }
 
 /// Which control law drives the joints.
@@ -251,7 +360,8 @@ pub struct ControllerSpec {
     pub kp_pos: [f64; 3],
     /// k_pO [N m per unit of quaternion vector part].
     pub kp_ori: f64,
-    /// Diagonal of K_d [N m s/rad]: 6 values used for both arms, or 12 (arm 1, then arm 2).
+    /// Diagonal of K_d [N m s/rad]: n_1 + n_2 values (arm 1, then arm 2), or n values used
+    /// for both arms when they have the same number of joints n.
     pub kd: Vec<f64>,
     /// Diagonal of Sigma in (24), each in [0, 1]; all ones gives law (20).
     pub sigma: [f64; 6],
@@ -318,9 +428,11 @@ pub struct GravityCompensationSpec {
     pub enabled: bool,
     /// The controller's estimate of the object mass [kg].
     pub object_mass: f64,
-    /// Factors applied to the 12 link masses in the controller's model (null = exact).
+    /// Factors applied to the masses of the moving bodies in the controller's model, one
+    /// per joint (a URDF body includes the links merged into it), n_1 + n_2 values, arm 1
+    /// first (null = exact).
     #[serde(default)]
-    pub link_mass_scale: Option<[f64; 12]>,
+    pub link_mass_scale: Option<Vec<f64>>,
 }
 
 /// Cooperative set-points (14)-(19).
@@ -449,16 +561,17 @@ impl SimSpec {
 }
 
 impl ControllerSpec {
-    /// K_d diagonal of arm `i` (0 or 1).
-    pub fn kd_arm(&self, i: usize) -> [f64; 6] {
-        let mut out = [0.0; 6];
-        let src = if self.kd.len() == 12 {
-            &self.kd[6 * i..6 * i + 6]
+    /// K_d diagonal of arm `i` (0 or 1) for arms of `n` joints, `None` when `kd` has
+    /// neither n_1 + n_2 values nor (for equal arms) n.
+    pub fn kd_arm(&self, i: usize, n: [usize; 2]) -> Option<&[f64]> {
+        if self.kd.len() == n[0] + n[1] {
+            let start = if i == 0 { 0 } else { n[0] };
+            self.kd.get(start..start + n[i])
+        } else if n[0] == n[1] && self.kd.len() == n[0] {
+            Some(&self.kd[..])
         } else {
-            &self.kd[..6]
-        };
-        out.copy_from_slice(src);
-        out
+            None
+        }
     }
 }
 
@@ -539,13 +652,24 @@ fn check_inertia(c: &mut Collector, field: &str, m: &[[f64; 3]; 3], strict: bool
     }
 }
 
-/// Checks an inline robot description.
+/// The fewest joints an arm may have: the scheme needs 6 task-space degrees of freedom
+/// per arm (a square or wide Jacobian).
+pub const MIN_JOINTS: usize = 6;
+
+/// Built-in robots: the PUMA 560 (DH) and the URDF robots shipped with the project.
+pub const BUILTIN_ROBOTS: [&str; 3] = ["puma560", "panda", "ur5"];
+
+/// Largest URDF document accepted inside a scenario [bytes] (a Panda description is
+/// 15 KB; a URDF that inlines meshes or many robots stays far below this).
+pub const MAX_URDF_BYTES: usize = 2 << 20;
+
+/// Checks an inline DH robot description.
 pub(crate) fn check_robot(c: &mut Collector, field: &str, r: &RobotSpec) {
-    if r.joints.len() != 6 {
+    if r.joints.len() < MIN_JOINTS {
         c.push(
             format!("{field}/joints"),
             format!(
-                "exactly 6 joints are supported (the scheme needs a square Jacobian), got {}",
+                "at least {MIN_JOINTS} joints are needed (the scheme controls 6 task-space degrees of freedom per arm), got {}",
                 r.joints.len()
             ),
         );
@@ -562,11 +686,11 @@ pub(crate) fn check_robot(c: &mut Collector, field: &str, r: &RobotSpec) {
     }
     for (j, joint) in r.joints.iter().enumerate() {
         let f = format!("{field}/joints/{j}");
-        if joint.joint_type != "revolute" {
+        if joint.joint_type != "revolute" && joint.joint_type != "prismatic" {
             c.push(
                 format!("{f}/type"),
                 format!(
-                    "only \"revolute\" joints are supported, got {:?}",
+                    "a DH joint is \"revolute\" or \"prismatic\", got {:?}",
                     joint.joint_type
                 ),
             );
@@ -610,30 +734,123 @@ pub(crate) fn check_robot(c: &mut Collector, field: &str, r: &RobotSpec) {
     }
 }
 
+/// Checks the shape of a URDF chain (the document itself is read when the model is built).
+fn check_urdf(c: &mut Collector, field: &str, u: &UrdfModelSpec) {
+    let given: Vec<&str> = [
+        ("urdf", u.urdf.is_some()),
+        ("urdf_file", u.urdf_file.is_some()),
+        ("builtin", u.builtin.is_some()),
+    ]
+    .into_iter()
+    .filter_map(|(k, set)| set.then_some(k))
+    .collect();
+    if given.len() != 1 {
+        c.push(
+            field,
+            format!(
+                "give exactly one of \"urdf\" (the URDF document), \"urdf_file\" (a file, command line only) or \"builtin\" (\"panda\", \"ur5\"), got {}",
+                if given.is_empty() {
+                    "none".to_string()
+                } else {
+                    given.join(" and ")
+                }
+            ),
+        );
+    }
+    if let Some(name) = &u.builtin
+        && !BUILTIN_ROBOTS[1..].contains(&name.as_str())
+    {
+        c.push(
+            format!("{field}/builtin"),
+            format!(
+                "unknown built-in URDF robot {name:?}; built-in URDF robots: \"panda\", \"ur5\""
+            ),
+        );
+    }
+    if let Some(text) = &u.urdf
+        && text.len() > MAX_URDF_BYTES
+    {
+        c.push(
+            format!("{field}/urdf"),
+            format!(
+                "the URDF document has {} bytes, more than the {MAX_URDF_BYTES} accepted",
+                text.len()
+            ),
+        );
+    }
+    if u.builtin.is_none() && u.tip_link.is_none() && given.len() == 1 {
+        c.push(
+            format!("{field}/tip_link"),
+            "name the last link of the chain (the tool frame is given in it)",
+        );
+    }
+    if let Some(locked) = &u.locked_joints {
+        for (name, v) in locked {
+            c.finite(
+                &format!("{field}/locked_joints/{}", escape_token(name)),
+                &[*v],
+            );
+        }
+    }
+}
+
 impl Scenario {
-    /// Structural validation: lengths, finiteness, signs, ranges, unit quaternions,
-    /// positive-definite inertias. Geometric checks (grasp residual, singular Jacobian
-    /// at the start) need the kinematics and are done when the simulation model is built.
+    /// Structural validation: finiteness, signs, ranges, unit quaternions,
+    /// positive-definite inertias, the shape of each arm model. Per-arm lengths, URDF
+    /// contents and geometric checks (grasp residual, singular Jacobian at the start) need
+    /// the arm models and are done when the simulation model is built.
     pub fn validate(&self) -> Result<(), ValidationErrors> {
         let mut c = Collector::default();
+        let pose0 = self.object.pose0.is_some();
         for (i, arm) in self.arms.iter().enumerate() {
             let f = format!("/arms/{i}");
             match &arm.model {
                 ArmModelSpec::Builtin(name) => {
-                    if name != "puma560" {
+                    if !BUILTIN_ROBOTS.contains(&name.as_str()) {
                         c.push(
                             format!("{f}/model"),
-                            format!("unknown built-in robot {name:?}; built-in robots: \"puma560\" (or give an inline robot object)"),
+                            format!("unknown built-in robot {name:?}; built-in robots: \"puma560\", \"panda\", \"ur5\" (or give an inline DH robot or a URDF chain)"),
                         );
                     }
                 }
-                ArmModelSpec::Inline(robot) => check_robot(&mut c, &format!("{f}/model"), robot),
+                ArmModelSpec::Dh(robot) => check_robot(&mut c, &format!("{f}/model"), robot),
+                ArmModelSpec::Urdf(urdf) => check_urdf(&mut c, &format!("{f}/model"), urdf),
             }
             check_pose(&mut c, &format!("{f}/base"), &arm.base);
             check_pose(&mut c, &format!("{f}/tool"), &arm.tool);
-            c.finite(&format!("{f}/q0"), &arm.q0);
-            c.finite(&format!("{f}/qd0"), &arm.qd0);
-            c.at_least(&format!("{f}/friction"), &arm.friction, 0.0, false);
+            match (&arm.q0, pose0) {
+                (Some(q0), false) => {
+                    c.finite(&format!("{f}/q0"), q0);
+                }
+                (None, false) => c.push(
+                    format!("{f}/q0"),
+                    "give the initial joint positions q0, or the object's initial pose object.pose0 (the arms' q0 are then solved by inverse kinematics)",
+                ),
+                (Some(_), true) => c.push(
+                    format!("{f}/q0"),
+                    "object.pose0 is given, so q0 is solved by inverse kinematics: leave q0 out (q_seed sets where the solver starts)",
+                ),
+                (None, true) => {}
+            }
+            if let Some(seed) = &arm.q_seed {
+                if pose0 {
+                    c.finite(&format!("{f}/q_seed"), seed);
+                } else {
+                    c.push(
+                        format!("{f}/q_seed"),
+                        "q_seed is the start of the inverse kinematics of object.pose0: give object.pose0 (and no q0), or leave q_seed out",
+                    );
+                }
+            }
+            if let Some(qd0) = &arm.qd0 {
+                c.finite(&format!("{f}/qd0"), qd0);
+            }
+            if let Some(friction) = &arm.friction {
+                c.at_least(&format!("{f}/friction"), friction, 0.0, false);
+            }
+        }
+        if let Some(p) = &self.object.pose0 {
+            check_pose(&mut c, "/object/pose0", p);
         }
         let o = &self.object;
         c.at_least("/object/mass", &[o.mass], 0.0, true);
@@ -644,13 +861,10 @@ impl Scenario {
         let k = &self.controller;
         c.at_least("/controller/kp_pos", &k.kp_pos, 0.0, true);
         c.at_least("/controller/kp_ori", &[k.kp_ori], 0.0, true);
-        if k.kd.len() != 6 && k.kd.len() != 12 {
+        if k.kd.is_empty() {
             c.push(
                 "/controller/kd",
-                format!(
-                    "6 values (both arms) or 12 (arm 1 then arm 2) expected, got {}",
-                    k.kd.len()
-                ),
+                "n_1 + n_2 values (arm 1 then arm 2), or n values for two arms of n joints, expected, got none",
             );
         } else {
             c.at_least("/controller/kd", &k.kd, 0.0, false);

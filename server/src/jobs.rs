@@ -487,7 +487,7 @@ impl Manager {
                 message: format!("the simulation panicked: {}", panic_message(p)),
             }),
             Ok(Err(e)) => RunOutcome::Failed(e),
-            Ok(Ok(Err(coopsim_sim::closed_loop::SimError::Cancelled { .. }))) => {
+            Ok(Ok(Err(coopsim_sim::sim::closed_loop::SimError::Cancelled { .. }))) => {
                 RunOutcome::Cancelled
             }
             Ok(Ok(Err(e))) => RunOutcome::Failed(JobError {

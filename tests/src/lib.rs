@@ -60,17 +60,17 @@ impl TestRng {
         z ^= z >> 31;
         lo + (hi - lo) * ((z >> 11) as f64 / (1u64 << 53) as f64)
     }
-    pub fn vec3(&mut self, r: f64) -> coopsim_sim::spatial::Vec3 {
-        coopsim_sim::spatial::Vec3::new(
+    pub fn vec3(&mut self, r: f64) -> coopsim_sim::dynamics::spatial::Vec3 {
+        coopsim_sim::dynamics::spatial::Vec3::new(
             self.uniform(-r, r),
             self.uniform(-r, r),
             self.uniform(-r, r),
         )
     }
     /// A random unit quaternion (any sign).
-    pub fn quat(&mut self) -> coopsim_sim::spatial::Quat {
+    pub fn quat(&mut self) -> coopsim_sim::dynamics::spatial::Quat {
         loop {
-            let q = coopsim_sim::spatial::Quat::new(
+            let q = coopsim_sim::dynamics::spatial::Quat::new(
                 self.uniform(-1.0, 1.0),
                 self.uniform(-1.0, 1.0),
                 self.uniform(-1.0, 1.0),

@@ -40,12 +40,12 @@ fn wrong_lengths() {
     expect(
         with("/arms/0/q0", json!([0.0, 0.1, 0.2, 0.3, 0.4])),
         "/arms/0/q0",
-        "length",
+        "6 values expected",
     );
     expect(
         with("/controller/kd", json!([1.0, 2.0, 3.0])),
         "/controller/kd",
-        "6 values",
+        "n_1 + n_2 = 12 values",
     );
     expect(with("/arms", json!([])), "/arms", "length");
     expect(
@@ -63,7 +63,7 @@ fn non_finite_numbers() {
     assert_eq!(e.first().field, "/object/mass");
     assert!(e.first().problem.contains("finite"));
     let mut s = preset("inconsistent_pd");
-    s.arms[1].q0[3] = f64::INFINITY;
+    s.arms[1].q0.as_mut().unwrap()[3] = f64::INFINITY;
     assert_eq!(s.validate().unwrap_err().first().field, "/arms/1/q0/3");
     // JSON itself cannot carry NaN; an overflowing literal is a parse error.
     let text = base().to_string().replace("\"mass\":3.0", "\"mass\":1e999");
@@ -257,33 +257,29 @@ fn structure_and_names() {
         "/arms/0/model",
         "unknown built-in robot",
     );
-    let mut robot: Value = serde_json::from_str(coopsim_sim::robot::PUMA560_JSON).unwrap();
+    let mut robot: Value = serde_json::from_str(coopsim_sim::model::builtin::PUMA560_JSON).unwrap();
     robot["joints"].as_array_mut().unwrap().pop();
     robot["links"].as_array_mut().unwrap().pop();
     expect(
         with("/arms/0/model", robot),
         "/arms/0/model/joints",
-        "exactly 6 joints",
+        "at least 6 joints",
     );
-    let mut robot: Value = serde_json::from_str(coopsim_sim::robot::PUMA560_JSON).unwrap();
-    robot["joints"][2]["type"] = json!("prismatic");
+    let mut robot: Value = serde_json::from_str(coopsim_sim::model::builtin::PUMA560_JSON).unwrap();
+    robot["joints"][2]["type"] = json!("spherical");
     expect(
         with("/arms/1/model", robot),
         "/arms/1/model/joints/2/type",
         "revolute",
     );
-    let mut robot: Value = serde_json::from_str(coopsim_sim::robot::PUMA560_JSON).unwrap();
+    let mut robot: Value = serde_json::from_str(coopsim_sim::model::builtin::PUMA560_JSON).unwrap();
     robot
         .as_object_mut()
         .unwrap()
         .remove("torque_limits_reference");
     let mut v = with("/arms/0/model", robot);
     v["controller"]["torque_saturation"] = json!(true);
-    expect(
-        v,
-        "/controller/torque_saturation",
-        "no torque_limits_reference",
-    );
+    expect(v, "/controller/torque_saturation", "no torque limits");
 }
 
 #[test]
@@ -332,7 +328,7 @@ fn run_json_distinguishes_bad_input_from_failed_runs() {
     assert!(
         matches!(
             err,
-            RunError::Simulation(coopsim_sim::closed_loop::SimError::Cancelled { .. })
+            RunError::Simulation(coopsim_sim::sim::closed_loop::SimError::Cancelled { .. })
         ),
         "{err}"
     );
@@ -340,7 +336,7 @@ fn run_json_distinguishes_bad_input_from_failed_runs() {
 
 #[test]
 fn an_inline_robot_equal_to_the_built_in_one_gives_the_same_run() {
-    let robot: Value = serde_json::from_str(coopsim_sim::robot::PUMA560_JSON).unwrap();
+    let robot: Value = serde_json::from_str(coopsim_sim::model::builtin::PUMA560_JSON).unwrap();
     let mut inline = with("/arms/0/model", robot.clone());
     inline["arms"][1]["model"] = robot;
     inline["sim"]["duration"] = json!(0.2);

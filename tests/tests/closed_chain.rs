@@ -1,17 +1,19 @@
 //! The closed-chain dynamics (8), (9), (12): the KKT solve against explicit matrices,
-//! the algebraic force loop, passive energy conservation, drift control, singular arms.
+//! the algebraic force loop, passive energy conservation, drift control, singular arms;
+//! for the PUMA pair and for URDF arms (two Pandas, a Panda with a UR5).
 
 use coopsim_api::{ControlLaw, StabilizationSpec};
 use coopsim_sim::Simulation;
-use coopsim_sim::chain::*;
-use coopsim_sim::spatial::*;
+use coopsim_sim::dynamics::chain::*;
+use coopsim_sim::dynamics::spatial::*;
 use coopsim_tests::*;
+use nalgebra::{DMatrix, DVector};
 
 /// Residual of the KKT equations for O(10) N wrenches and O(10) rad/s^2 accelerations.
 const KKT_TOL: f64 = 1e-10;
 
 /// A state in the transient of a preset: moving, with drift of the order of 1e-12.
-fn moving_state(name: &str, steps: usize) -> (Simulation, Vec12, Vec12) {
+fn moving_state(name: &str, steps: usize) -> (Simulation, ChainVec, ChainVec) {
     let sim = Simulation::new(&preset(name)).unwrap();
     let mut data = ChainData::default();
     let mut cstate = sim.initial_controller_state(&mut data);
@@ -24,8 +26,25 @@ fn moving_state(name: &str, steps: usize) -> (Simulation, Vec12, Vec12) {
     (sim, x.q, x.qd)
 }
 
+/// Arm `i`'s Jacobian (6 x n_i) as a dense matrix.
+fn jacobian(data: &ChainData, model: &ChainModel, i: usize) -> DMatrix<f64> {
+    let n = model.arms[i].n;
+    DMatrix::from_fn(6, n, |r, c| data.kin[i].jacobian[(r, c)])
+}
+
+/// Arm `i`'s mass matrix (n_i x n_i) as a dense matrix.
+fn mass(data: &ChainData, model: &ChainModel, i: usize) -> DMatrix<f64> {
+    let n = model.arms[i].n;
+    DMatrix::from_fn(n, n, |r, c| data.mass[i][(r, c)])
+}
+
+fn part(model: &ChainModel, v: &ChainVec, i: usize) -> DVector<f64> {
+    let (o, n) = (model.offset(i), model.arms[i].n);
+    DVector::from_column_slice(&v.as_slice()[o..o + n])
+}
+
 /// Checks the three block rows of the KKT system with explicitly built matrices.
-fn check_kkt(model: &ChainModel, q: &Vec12, qd: &Vec12, tau: &Vec12) {
+fn check_kkt(model: &ChainModel, q: &ChainVec, qd: &ChainVec, tau: &ChainVec) {
     let mut data = ChainData::default();
     update_positions(model, q, &mut data);
     update_dynamics(model, qd, &mut data);
@@ -33,17 +52,17 @@ fn check_kkt(model: &ChainModel, q: &Vec12, qd: &Vec12, tau: &Vec12) {
         .unwrap()
         .solve(&data, tau);
     let g = data.grasp.matrices();
-    let [qdd1, qdd2] = halves(&acc.qdd);
     let [h1, h2] = halves(&acc.h);
-    let [qd1, qd2] = halves(qd);
-    let [t1, t2] = halves(tau);
     // (8): M qdd + C qd + F qd + g = tau - J^T h.
-    for (i, (qdd, h, qdi, t)) in [(qdd1, h1, qd1, t1), (qdd2, h2, qd2, t2)]
-        .into_iter()
-        .enumerate()
-    {
-        let lhs = data.mass[i] * qdd + data.bias[i] + model.arms[i].friction.component_mul(&qdi);
-        let rhs = t - data.kin[i].jacobian.transpose() * h;
+    for (i, h) in [h1, h2].into_iter().enumerate() {
+        let n = model.arms[i].n;
+        let qdd = part(model, &acc.qdd, i);
+        let qdi = part(model, qd, i);
+        let bias = DVector::from_column_slice(&data.bias[i].as_slice()[..n]);
+        let friction = DVector::from_column_slice(&model.arms[i].friction.as_slice()[..n]);
+        let lhs = mass(&data, model, i) * &qdd + bias + friction.component_mul(&qdi);
+        let h = DVector::from_column_slice(h.as_slice());
+        let rhs = part(model, tau, i) - jacobian(&data, model, i).transpose() * h;
         assert_close(
             &format!("(8) arm {}", i + 1),
             lhs.as_slice(),
@@ -70,8 +89,8 @@ fn check_kkt(model: &ChainModel, q: &Vec12, qd: &Vec12, tau: &Vec12) {
     // (12) differentiated: J qdd + Jdot qd = W^T vo' + [w x (w x r_i); 0] (+ stabilisation).
     let rate = model.stabilization.baumgarte_rate;
     for i in 0..2 {
-        let qdd = if i == 0 { qdd1 } else { qdd2 };
-        let a_tool = data.kin[i].jacobian * qdd + data.jdot_qd[i];
+        let a = jacobian(&data, model, i) * part(model, &acc.qdd, i);
+        let a_tool = Vec6::from_column_slice(a.as_slice()) + data.jdot_qd[i];
         let mut a_rigid = data.grasp.g_t(i, &acc.vo_dot)
             + vec6(&w.cross(&w.cross(&data.grasp.r[i])), &Vec3::zeros());
         if i == 1 {
@@ -87,80 +106,118 @@ fn check_kkt(model: &ChainModel, q: &Vec12, qd: &Vec12, tau: &Vec12) {
     }
 }
 
+/// Presets of every arm pair, with the steps into their transient.
+const PAIRS: [(&str, usize); 4] = [
+    ("inconsistent_pd", 50),
+    ("general_grasp", 120),
+    ("panda_pair", 80),
+    ("panda_ur5", 80),
+];
+
 #[test]
 fn kkt_solution_satisfies_every_block_equation() {
-    for (name, steps) in [("inconsistent_pd", 50), ("general_grasp", 120)] {
+    for (name, steps) in PAIRS {
         let (sim, q, qd) = moving_state(name, steps);
-        assert!(qd.norm() > 1e-3, "the state must be moving");
+        assert!(qd.norm() > 1e-3, "{name}: the state must be moving");
         let mut model = sim.model.clone();
         for arm in &mut model.arms {
-            arm.friction = Vec6::repeat(0.7);
+            arm.friction = JVec::repeat(0.7);
         }
-        let tau = Vec12::from_fn(|i, _| ((i * 7 % 5) as f64 - 2.0) * 3.0);
+        let tau = ChainVec::from_fn(|i, _| {
+            if i < model.dofs() {
+                ((i * 7 % 5) as f64 - 2.0) * 3.0
+            } else {
+                0.0
+            }
+        });
         check_kkt(&model, &q, &qd, &tau);
     }
 }
 
 #[test]
 fn internal_torques_shift_h_by_exactly_v_x_and_do_not_move_anything() {
-    // The basis of the exact algebraic force loop and of "Sigma, K_f change only h_int".
-    let (sim, q, qd) = moving_state("general_grasp", 80);
-    let mut data = ChainData::default();
-    update_positions(&sim.model, &q, &mut data);
-    update_dynamics(&sim.model, &qd, &mut data);
-    let f = ChainFactor::new(&sim.model, &qd, &data).unwrap();
-    let tau = Vec12::from_fn(|i, _| (i as f64 - 5.0) * 1.5);
-    let base = f.solve(&data, &tau);
-    for k in 0..6 {
-        let mut x = Vec6::zeros();
-        x[k] = 3.0;
-        let shifted = f.solve(&data, &(tau + data.j_t(&data.grasp.v(&x))));
-        assert_close(
-            &format!("qdd, x = e_{k}"),
-            shifted.qdd.as_slice(),
-            base.qdd.as_slice(),
-            KKT_TOL,
-            0.0,
-        );
-        let dh = shifted.h - base.h;
-        assert_close(
-            &format!("h - h0 = V x, x = e_{k}"),
-            dh.as_slice(),
-            data.grasp.v(&x).as_slice(),
-            KKT_TOL,
-            0.0,
-        );
+    // The basis of the exact algebraic force loop and of "Sigma, K_f change only h_int",
+    // for 6 + 6 joints and for a redundant 7 + 6 pair.
+    for name in ["general_grasp", "panda_ur5"] {
+        let (sim, q, qd) = moving_state(name, 80);
+        let mut data = ChainData::default();
+        update_positions(&sim.model, &q, &mut data);
+        update_dynamics(&sim.model, &qd, &mut data);
+        let f = ChainFactor::new(&sim.model, &qd, &data).unwrap();
+        let tau = ChainVec::from_fn(|i, _| {
+            if i < sim.model.dofs() {
+                (i as f64 - 5.0) * 1.5
+            } else {
+                0.0
+            }
+        });
+        let base = f.solve(&data, &tau);
+        for k in 0..6 {
+            let mut x = Vec6::zeros();
+            x[k] = 3.0;
+            let shifted = f.solve(&data, &(tau + data.j_t(&data.grasp.v(&x))));
+            assert_close(
+                &format!("{name}: qdd, x = e_{k}"),
+                shifted.qdd.as_slice(),
+                base.qdd.as_slice(),
+                KKT_TOL,
+                0.0,
+            );
+            let dh = shifted.h - base.h;
+            assert_close(
+                &format!("{name}: h - h0 = V x, x = e_{k}"),
+                dh.as_slice(),
+                data.grasp.v(&x).as_slice(),
+                KKT_TOL,
+                0.0,
+            );
+        }
     }
 }
 
-/// A consistent joint velocity: arm 1 moves with qd1, arm 2 follows the object.
-fn consistent_qd(sim: &Simulation, qd1: Vec6) -> Vec12 {
+/// A consistent joint velocity: arm 1 moves with qd1, arm 2 follows the object (least
+/// squares for a redundant arm 2).
+fn consistent_qd(sim: &Simulation, qd1: &[f64]) -> [Vec<f64>; 2] {
     let mut data = ChainData::default();
     update_positions(&sim.model, &sim.x0.q, &mut data);
-    let v_o = data.grasp.g_inv_t(0, &(data.kin[0].jacobian * qd1));
+    let j1 = jacobian(&data, &sim.model, 0) * DVector::from_column_slice(qd1);
+    let v_o = data
+        .grasp
+        .g_inv_t(0, &Vec6::from_column_slice(j1.as_slice()));
     let v2 = data.grasp.g_t(1, &v_o);
-    let qd2 = data.kin[1].jacobian.lu().solve(&v2).unwrap();
-    stack(&qd1, &qd2)
+    let j2 = jacobian(&data, &sim.model, 1);
+    let jjt = &j2 * j2.transpose();
+    let qd2 = j2.transpose()
+        * jjt
+            .lu()
+            .solve(&DVector::from_column_slice(v2.as_slice()))
+            .unwrap();
+    [qd1.to_vec(), qd2.as_slice().to_vec()]
 }
 
 fn passive(
+    name: &str,
+    dt: f64,
     gravity: bool,
-    qd1: Vec6,
+    qd1: &[f64],
     stabilization: Option<StabilizationSpec>,
 ) -> coopsim_api::SimResult {
-    let mut s = preset("consistent");
+    let mut s = preset(name);
     s.controller.law = ControlLaw::ZeroTorque;
     s.sim.duration = 1.0;
+    s.sim.dt = dt;
     if !gravity {
         s.sim.gravity = Some([0.0; 3]);
     }
     s.sim.stabilization = stabilization;
+    for arm in &mut s.arms {
+        let n = arm.q0.as_ref().unwrap().len();
+        arm.friction = Some(vec![0.0; n]);
+    }
     let sim0 = Simulation::new(&s).unwrap();
     let qd = consistent_qd(&sim0, qd1);
     for i in 0..2 {
-        s.arms[i]
-            .qd0
-            .copy_from_slice(&qd.as_slice()[6 * i..6 * i + 6]);
+        s.arms[i].qd0 = Some(qd[i].clone());
     }
     run(&s)
 }
@@ -170,12 +227,19 @@ const PASSIVE_ENERGY_TOL: f64 = 1e-7;
 
 #[test]
 fn energy_is_conserved_with_zero_torque_and_no_friction() {
-    for (gravity, qd1) in [
-        (false, Vec6::new(0.3, -0.2, 0.25, 0.5, -0.4, 0.6)),
-        (true, Vec6::zeros()),
-        (true, Vec6::new(0.1, 0.1, -0.1, 0.2, 0.0, -0.3)),
+    let puma_fast = [0.3, -0.2, 0.25, 0.5, -0.4, 0.6];
+    let puma_slow = [0.1, 0.1, -0.1, 0.2, 0.0, -0.3];
+    let panda = [0.2, -0.1, 0.15, 0.3, -0.2, 0.4, 0.1];
+    // The Panda + UR5 chain falls faster than the PUMAs (its energy error at 1 ms is 3e-7,
+    // shrinking 15x per halving of dt: RK4's fourth order): it runs at 0.5 ms.
+    for (name, dt, gravity, qd1) in [
+        ("consistent", 0.001, false, &puma_fast[..]),
+        ("consistent", 0.001, true, &[0.0; 6][..]),
+        ("consistent", 0.001, true, &puma_slow[..]),
+        ("panda_pair", 0.001, false, &panda[..]),
+        ("panda_ur5", 0.0005, true, &panda[..]),
     ] {
-        let r = passive(gravity, qd1, None);
+        let r = passive(name, dt, gravity, qd1, None);
         let e = &r.summary.energy;
         let moved = r
             .series
@@ -191,13 +255,13 @@ fn energy_is_conserved_with_zero_torque_and_no_friction() {
             .fold(0.0, f64::max);
         assert!(
             moved > 0.05,
-            "the passive chain must move (gravity {gravity}): {moved}"
+            "{name}: the passive chain must move (gravity {gravity}): {moved}"
         );
         let scale = e.initial_total.abs().max(1.0);
         let rel = (e.final_total - e.initial_total).abs() / scale;
         assert!(
             rel < PASSIVE_ENERGY_TOL,
-            "gravity {gravity}: energy {} -> {} (rel {rel:e})",
+            "{name}, gravity {gravity}: energy {} -> {} (rel {rel:e})",
             e.initial_total,
             e.final_total
         );
@@ -207,19 +271,23 @@ fn energy_is_conserved_with_zero_torque_and_no_friction() {
 
 #[test]
 fn constraint_drift_stays_bounded_and_projection_removes_it() {
-    let qd1 = Vec6::new(0.3, -0.2, 0.25, 0.5, -0.4, 0.6);
+    let qd1 = [0.3, -0.2, 0.25, 0.5, -0.4, 0.6];
     let plain = passive(
+        "consistent",
+        0.001,
         true,
-        qd1,
+        &qd1,
         Some(StabilizationSpec {
             baumgarte_rate: 0.0,
             projection: false,
         }),
     );
-    let baum = passive(true, qd1, None);
+    let baum = passive("consistent", 0.001, true, &qd1, None);
     let proj = passive(
+        "consistent",
+        0.001,
         true,
-        qd1,
+        &qd1,
         Some(StabilizationSpec {
             baumgarte_rate: 0.0,
             projection: true,
@@ -254,7 +322,13 @@ const PASSIVE_DRIFT_BOUND: f64 = 1e-6;
 #[test]
 fn controlled_runs_keep_the_drift_at_the_initial_rounding_level() {
     // The reference q0 (12 digits) violates the grasp by ~1e-11; Baumgarte holds it there.
-    for name in ["inconsistent_pd", "general_grasp", "unstable_equilibrium"] {
+    for name in [
+        "inconsistent_pd",
+        "general_grasp",
+        "unstable_equilibrium",
+        "panda_pair",
+        "panda_ur5",
+    ] {
         let d = run(&preset(name)).summary.max_constraint_drift;
         assert!(d.position < 1e-10 && d.orientation < 1e-10, "{name}: {d:?}");
     }
@@ -273,5 +347,5 @@ fn the_chain_solve_stays_valid_at_a_single_arm_singularity() {
         sv.min() < 1e-12 * sv.max(),
         "arm 1 must be singular: {sv:?}"
     );
-    check_kkt(&sim.model, &q, &qd, &Vec12::from_element(1.0));
+    check_kkt(&sim.model, &q, &qd, &ChainVec::from_element(1.0));
 }

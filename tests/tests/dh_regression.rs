@@ -80,7 +80,7 @@ fn scenarios() -> Vec<(String, Scenario)> {
         serde_json::from_value(v).unwrap(),
     ));
     // An inline DH robot: the PUMA with heavier links and a torque saturation.
-    let mut robot: Value = serde_json::from_str(coopsim_sim::robot::PUMA560_JSON).unwrap();
+    let mut robot: Value = serde_json::from_str(coopsim_sim::model::builtin::PUMA560_JSON).unwrap();
     for link in robot["links"].as_array_mut().unwrap() {
         let m = link["mass"].as_f64().unwrap();
         link["mass"] = json!(m * 1.25);
@@ -141,7 +141,15 @@ fn dh_results_are_unchanged_to_the_last_digit() {
             g["summary"],
             "{name}: summary changed"
         );
-        assert_eq!(r["warnings"], g["warnings"], "{name}: warnings changed");
+        // Joint-range warnings are new (limits are now reported): the rest are unchanged.
+        let warnings: Vec<&Value> = r["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|w| !w.as_str().unwrap().contains(" left its range "))
+            .collect();
+        let golden_warnings: Vec<&Value> = g["warnings"].as_array().unwrap().iter().collect();
+        assert_eq!(warnings, golden_warnings, "{name}: warnings changed");
         let series = project(&r["series"], &Value::Array(vec![g["sample_shape"].clone()]));
         assert_eq!(
             series.as_array().unwrap().len() as u64,

@@ -1,8 +1,8 @@
 //! Grasp algebra (SPEC §4) and cooperative task-space variables (1)-(7), (14)-(19).
 
-use coopsim_sim::grasp::Grasp;
-use coopsim_sim::spatial::*;
-use coopsim_sim::taskspace::*;
+use coopsim_sim::control::grasp::Grasp;
+use coopsim_sim::control::taskspace::*;
+use coopsim_sim::dynamics::spatial::*;
 use coopsim_tests::*;
 
 /// Products of O(1) matrices with 12 terms: a few ulps.

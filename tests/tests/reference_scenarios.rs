@@ -1,5 +1,6 @@
-//! The four reference scenarios (independent closed-chain simulator, RK4 at 1 ms) against
-//! their expected final state and the paper's analytic prediction.
+//! The reference scenarios (independent closed-chain simulator, RK4 at 1 ms) against their
+//! expected final state and the paper's analytic prediction: four PUMA 560 pairs, two
+//! Pandas, and a Panda with a UR5 (URDF arms, SPEC §9).
 
 use coopsim_sim::{NoObserver, Simulation};
 use coopsim_tests::*;
@@ -119,4 +120,14 @@ fn dev3_inconsistent_filtered() {
 #[test]
 fn dev4_force_feedback() {
     check_reference("dev4_force_feedback.json");
+}
+
+#[test]
+fn dev5_panda_pair() {
+    check_reference("dev5_panda_pair.json");
+}
+
+#[test]
+fn dev6_panda_ur5_inconsistent() {
+    check_reference("dev6_panda_ur5_inconsistent.json");
 }

@@ -1,11 +1,16 @@
-//! Robot algorithms against `puma560_dynamics.json` (Pinocchio 4.1, cross-checked with
-//! roboticstoolbox-python to 1e-14): 16 states, 8 with identity base/tool and 8 with offsets.
+//! Arm algorithms against Pinocchio 4.1 at 16 states per robot (8 with identity base and
+//! tool, 8 with offsets; cross-checked by the fixtures' authors against roboticstoolbox or
+//! an independent Newton-Euler code): the PUMA 560 (DH), the Panda (URDF, 7 joints,
+//! fingers locked and merged) and the UR5 (URDF, base_link -> tool0).
 
-use coopsim_sim::robot::*;
-use coopsim_sim::spatial::*;
+use coopsim_sim::dynamics::arm::*;
+use coopsim_sim::dynamics::spatial::*;
+use coopsim_sim::model::urdf::{ChainSpec, UrdfRobot};
+use coopsim_sim::model::{ArmModel, builtin, dh};
 use coopsim_tests::*;
+use std::collections::BTreeMap;
 
-/// Half a unit in the 12th significant digit: the fixture prints every number (inputs
+/// Half a unit in the 12th significant digit: the fixtures print every number (inputs
 /// included) with 12 significant digits, so each value carries this rounding.
 fn half_ulp12(x: f64) -> f64 {
     if x == 0.0 {
@@ -17,25 +22,25 @@ fn half_ulp12(x: f64) -> f64 {
 /// Floating-point slack of our own evaluation (a few hundred flops on O(1) values).
 const EVAL_SLACK: f64 = 1e-13;
 
-/// Compares `f(q, qd, qdd)` with the fixture. The tolerance of each component is the
-/// first-order effect of the fixture's input rounding (sensitivities by central
+/// Compares `f(x)` with the fixture, `x = [q; qd; qdd]`. The tolerance of each component
+/// is the first-order effect of the fixture's input rounding (sensitivities by central
 /// differences of `f`), plus the rounding of the printed output, plus `EVAL_SLACK`.
 /// Where the inputs are exact this reduces to about 1e-12 relative.
 #[track_caller]
-fn check(what: &str, x: &[f64; 18], expected: &[f64], f: &dyn Fn(&[f64; 18]) -> Vec<f64>) {
+fn check(what: &str, x: &[f64], expected: &[f64], f: &dyn Fn(&[f64]) -> Vec<f64>) {
     let y = f(x);
     assert_eq!(y.len(), expected.len(), "{what}: length");
     let mut tol: Vec<f64> = expected
         .iter()
         .map(|e| 2.0 * half_ulp12(*e) + EVAL_SLACK)
         .collect();
-    for k in 0..18 {
+    for k in 0..x.len() {
         let dx = half_ulp12(x[k]);
         if dx == 0.0 {
             continue;
         }
         let h = 1e-6 * x[k].abs().max(1.0);
-        let (mut xp, mut xm) = (*x, *x);
+        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
         xp[k] += h;
         xm[k] -= h;
         let (yp, ym) = (f(&xp), f(&xm));
@@ -64,59 +69,86 @@ fn pose(v: &serde_json::Value) -> Frame {
     )
 }
 
-fn cases() -> Vec<(ArmModel, serde_json::Value)> {
-    let fx = fixture_json("puma560_dynamics.json");
-    let robot = puma560_spec();
-    fx["cases"]
-        .as_array()
+/// The arm of one fixture case: the built-in DH table, or the fixture's URDF chain (the
+/// built-in copy of the same file).
+fn model(fixture: &serde_json::Value, case: &serde_json::Value) -> ArmModel {
+    let (base, tool) = (pose(&case["base"]), pose(&case["tool"]));
+    let chain = &fixture["chain"];
+    if chain.is_null() {
+        return dh::from_robot(&builtin::puma560_spec(), base, tool, "").unwrap();
+    }
+    let text = match chain["urdf"].as_str().unwrap() {
+        "urdf/panda.urdf" => builtin::PANDA_URDF,
+        "urdf/ur5_robot.urdf" => builtin::UR5_URDF,
+        other => panic!("unknown fixture URDF {other}"),
+    };
+    let locked: BTreeMap<String, f64> =
+        serde_json::from_value(chain["locked_joints"].clone()).unwrap();
+    let arm = UrdfRobot::parse(text)
         .unwrap()
-        .iter()
-        .map(|c| {
-            let m = ArmModel::from_robot(
-                &robot,
-                pose(&c["base"]),
-                pose(&c["tool"]),
-                Vec6::zeros(),
-                "",
-            )
-            .unwrap();
-            (m, c.clone())
-        })
-        .collect()
+        .chain(
+            &ChainSpec {
+                base_link: chain["base_link"].as_str(),
+                tip_link: chain["tip_link"].as_str().unwrap(),
+                locked_joints: &locked,
+            },
+            base,
+            tool,
+        )
+        .unwrap();
+    let names: Vec<String> = serde_json::from_value(chain["joints"].clone()).unwrap();
+    assert_eq!(arm.model.joint_names, names, "chain joints");
+    let damping = f64s(&chain["urdf_damping"]);
+    assert_eq!(
+        &arm.damping.as_slice()[..arm.model.n],
+        &damping[..],
+        "URDF damping"
+    );
+    let limits = f64s(&chain["joint_limits"]);
+    for j in 0..arm.model.n {
+        let l = arm.model.joints[j].limits.unwrap();
+        assert_close("joint limits", &l, &limits[2 * j..2 * j + 2], 1e-11, 0.0);
+    }
+    let effort = f64s(&chain["effort_limits"]);
+    assert_eq!(
+        &arm.model.torque_limits.unwrap().as_slice()[..arm.model.n],
+        &effort[..],
+        "effort limits"
+    );
+    arm.model
 }
 
-fn v6(c: &serde_json::Value, k: &str) -> Vec6 {
-    Vec6::from_column_slice(&f64s(&c[k]))
-}
-
-fn row_major(m: &Mat6) -> Vec<f64> {
-    m.transpose().as_slice().to_vec()
+fn row_major(m: &[f64], rows: usize, cols: usize, stride: usize) -> Vec<f64> {
+    // nalgebra is column-major with `stride` rows per column.
+    let mut out = Vec::with_capacity(rows * cols);
+    for r in 0..rows {
+        for c in 0..cols {
+            out.push(m[c * stride + r]);
+        }
+    }
+    out
 }
 
 const G: Vec3 = Vec3::new(0.0, 0.0, -9.81);
 
-#[test]
-fn all_sixteen_states_match_pinocchio() {
-    let cases = cases();
-    assert_eq!(cases.len(), 16);
-    let split = |x: &[f64; 18]| {
-        (
-            Vec6::from_column_slice(&x[0..6]),
-            Vec6::from_column_slice(&x[6..12]),
-            Vec6::from_column_slice(&x[12..18]),
-        )
-    };
-    for (i, (model, c)) in cases.iter().enumerate() {
-        let mut x = [0.0; 18];
-        x[0..6].copy_from_slice(v6(c, "q").as_slice());
-        x[6..12].copy_from_slice(v6(c, "qd").as_slice());
-        x[12..18].copy_from_slice(v6(c, "qdd").as_slice());
-        let kin_at = |x: &[f64; 18]| {
+fn check_fixture(name: &str, robot: &str) {
+    let fx = fixture_json(name);
+    let cases = fx["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 16, "{name}: cases");
+    for (i, c) in cases.iter().enumerate() {
+        let m = model(&fx, c);
+        let n = m.n;
+        let mut x = f64s(&c["q"]);
+        x.extend(f64s(&c["qd"]));
+        x.extend(f64s(&c["qdd"]));
+        assert_eq!(x.len(), 3 * n);
+        let split = |x: &[f64]| (jvec(&x[..n]), jvec(&x[n..2 * n]), jvec(&x[2 * n..]));
+        let kin_at = |x: &[f64]| {
             let mut kin = ArmKinematics::default();
-            forward_kinematics(model, &split(x).0, &mut kin);
+            forward_kinematics(&m, &split(x).0, &mut kin);
             kin
         };
-        let tag = |s: &str| format!("case {i} {s}");
+        let tag = |s: &str| format!("{robot} case {i} {s}");
         check(
             &tag("tool_position"),
             &x,
@@ -130,27 +162,24 @@ fn all_sixteen_states_match_pinocchio() {
             &|x| kin_at(x).tool.rot.transpose().as_slice().to_vec(),
         );
         check(&tag("jacobian"), &x, &f64s(&c["jacobian"]), &|x| {
-            row_major(&kin_at(x).jacobian)
+            row_major(kin_at(x).jacobian.as_slice(), 6, n, 6)
         });
         check(&tag("jdot_qd"), &x, &f64s(&c["jdot_qd"]), &|x| {
             let (_, qd, _) = split(x);
-            rnea(model, &kin_at(x), &qd, &Vec6::zeros(), &Vec3::zeros())
+            rnea(&m, &kin_at(x), &qd, &JVec::zeros(), &Vec3::zeros())
                 .1
                 .as_slice()
                 .to_vec()
         });
         check(&tag("mass_matrix"), &x, &f64s(&c["mass_matrix"]), &|x| {
-            row_major(&mass_matrix(model, &kin_at(x)))
+            row_major(mass_matrix(&m, &kin_at(x)).as_slice(), n, n, MAX_JOINTS)
         });
+        let ones = JVec::repeat(1.0);
         check(
             &tag("gravity_torque"),
             &x,
             &f64s(&c["gravity_torque"]),
-            &|x| {
-                gravity_torque(model, &kin_at(x), &G, &[1.0; 6])
-                    .as_slice()
-                    .to_vec()
-            },
+            &|x| gravity_torque(&m, &kin_at(x), &G, &ones).as_slice()[..n].to_vec(),
         );
         check(
             &tag("coriolis_torque"),
@@ -158,31 +187,51 @@ fn all_sixteen_states_match_pinocchio() {
             &f64s(&c["coriolis_torque"]),
             &|x| {
                 let (_, qd, _) = split(x);
-                rnea(model, &kin_at(x), &qd, &Vec6::zeros(), &Vec3::zeros())
+                rnea(&m, &kin_at(x), &qd, &JVec::zeros(), &Vec3::zeros())
                     .0
-                    .as_slice()
+                    .as_slice()[..n]
                     .to_vec()
             },
         );
         check(&tag("rnea_torque"), &x, &f64s(&c["rnea_torque"]), &|x| {
             let (_, qd, qdd) = split(x);
-            rnea(model, &kin_at(x), &qd, &qdd, &G).0.as_slice().to_vec()
+            rnea(&m, &kin_at(x), &qd, &qdd, &G).0.as_slice()[..n].to_vec()
         });
         // Two algorithms, one identity: RNEA = M qdd + C qd + g (no fixture rounding here).
         let kin = kin_at(&x);
         let (_, qd, qdd) = split(&x);
-        let m = mass_matrix(model, &kin);
-        let cqd = rnea(model, &kin, &qd, &Vec6::zeros(), &Vec3::zeros()).0;
-        let g = gravity_torque(model, &kin, &G, &[1.0; 6]);
-        let tau = rnea(model, &kin, &qd, &qdd, &G).0;
+        let mm = mass_matrix(&m, &kin);
+        let cqd = rnea(&m, &kin, &qd, &JVec::zeros(), &Vec3::zeros()).0;
+        let g = gravity_torque(&m, &kin, &G, &ones);
+        let tau = rnea(&m, &kin, &qd, &qdd, &G).0;
         assert_close(
             &tag("M qdd + C qd + g"),
-            (m * qdd + cqd + g).as_slice(),
+            (mm * qdd + cqd + g).as_slice(),
             tau.as_slice(),
             EVAL_SLACK,
             1e-13,
         );
-        // M is symmetric positive definite.
-        assert!(m.cholesky().is_some(), "{}", tag("M not positive definite"));
+        // M is symmetric positive definite (on its n x n block).
+        let block = mm.view((0, 0), (n, n)).into_owned();
+        assert!(
+            block.cholesky().is_some(),
+            "{}",
+            tag("M not positive definite")
+        );
     }
+}
+
+#[test]
+fn puma560_sixteen_states_match_pinocchio() {
+    check_fixture("puma560_dynamics.json", "puma560");
+}
+
+#[test]
+fn panda_sixteen_states_match_pinocchio() {
+    check_fixture("panda_dynamics.json", "panda");
+}
+
+#[test]
+fn ur5_sixteen_states_match_pinocchio() {
+    check_fixture("ur5_dynamics.json", "ur5");
 }

@@ -5,7 +5,7 @@ use coopsim_api::{
     ForceFeedbackMode, ForceFeedbackSpec, Integrator, PredictionMethod, QuaternionBranch,
 };
 use coopsim_sim::Simulation;
-use coopsim_sim::equilibrium::{closed_form, numerical};
+use coopsim_sim::analysis::equilibrium::{closed_form, numerical};
 use coopsim_tests::*;
 
 /// The 8 s runs settle to within about 2e-10 N of the steady state (the reference run
@@ -196,7 +196,7 @@ fn link_mass_errors_follow_61c_62c() {
     assert_close(
         "q vs prediction",
         &r.summary.final_state.q,
-        &p.q.unwrap(),
+        p.q.as_ref().unwrap(),
         STEADY_E_TOL,
         0.0,
     );
@@ -232,7 +232,8 @@ fn closed_form_and_newton_agree_in_the_virtual_stick_case() {
     ] {
         let sim = Simulation::new(&preset(name)).unwrap();
         let cf = closed_form(&sim.controller, &sim.setpoints);
-        let nm = numerical(&sim.model, &sim.controller, &sim.x0.q).unwrap();
+        let q12 = nalgebra::SVector::<f64, 12>::from_fn(|k, _| sim.x0.q[k]);
+        let nm = numerical(&sim.model, &sim.controller, &q12).unwrap();
         assert_close(
             &format!("{name} e"),
             &flat(&nm.ee_errors),
@@ -299,7 +300,7 @@ fn lyapunov_is_non_increasing_and_its_decrease_is_the_damping_dissipation() {
 fn energy_balance_with_friction() {
     let mut s = preset("inconsistent_pd");
     for arm in &mut s.arms {
-        arm.friction = [2.0, 2.0, 1.0, 0.1, 0.1, 0.05];
+        arm.friction = Some(vec![2.0, 2.0, 1.0, 0.1, 0.1, 0.05]);
     }
     let r = run(&s);
     let e = &r.summary.energy;
@@ -376,7 +377,7 @@ fn rk4_is_fourth_order_and_the_cheaper_schemes_have_their_orders() {
         s.sim.record_dt = 0.2;
         s.sim.dt = dt;
         s.sim.integrator = integrator;
-        nalgebra::SVector::<f64, 12>::from(run(&s).summary.final_state.q)
+        nalgebra::SVector::<f64, 12>::from_column_slice(&run(&s).summary.final_state.q)
     };
     let reference = final_q(0.000125, Integrator::Rk4);
     for (integrator, order, dts) in [

@@ -1,23 +1,37 @@
 //! Benchmarks of the hot path: one closed-chain evaluation (kinematics, Jacobians, M,
-//! bias, contact wrenches, control law) and one RK4 step of the two-PUMA system.
+//! bias, contact wrenches, control law) and one RK4 step, for each built-in arm pair
+//! (two PUMA 560s, two Pandas, a Panda and a UR5), the stages of one arm, and the compile
+//! step (URDF parse, chain, start checks, inverse kinematics, prediction).
 //!
 //! Run: `cargo bench -p coopsim-sim --bench dynamics`
 
 use coopsim_sim::Simulation;
-use coopsim_sim::chain::{ChainData, ChainFactor, update_dynamics, update_positions};
-use coopsim_sim::closed_loop::{State, evaluate};
+use coopsim_sim::dynamics::arm::{ArmKinematics, forward_kinematics, mass_matrix, rnea};
+use coopsim_sim::dynamics::chain::{ChainData, ChainFactor, update_dynamics, update_positions};
+use coopsim_sim::dynamics::cholesky::Cholesky;
+use coopsim_sim::dynamics::spatial::*;
 use coopsim_sim::presets::preset;
-use coopsim_sim::robot::{ArmKinematics, forward_kinematics, mass_matrix, rnea};
-use coopsim_sim::spatial::*;
+use coopsim_sim::sim::closed_loop::{State, evaluate};
 use divan::black_box;
 
 fn main() {
     divan::main();
 }
 
-/// The `inconsistent_pd` preset, moving (a state from its transient).
-fn setup() -> (Simulation, State) {
-    let sim = Simulation::new(&preset("inconsistent_pd").unwrap().scenario).unwrap();
+/// The arm pairs: the preset each one is timed on.
+const PAIRS: [&str; 3] = ["puma", "panda", "panda_ur5"];
+
+fn preset_of(pair: &str) -> &'static str {
+    match pair {
+        "puma" => "inconsistent_pd",
+        "panda" => "panda_pair",
+        _ => "panda_ur5",
+    }
+}
+
+/// The pair's preset, moving (a state from its transient).
+fn setup(pair: &str) -> (Simulation, State) {
+    let sim = Simulation::new(&preset(preset_of(pair)).unwrap().scenario).unwrap();
     let mut data = ChainData::default();
     let mut cstate = sim.initial_controller_state(&mut data);
     let mut x = sim.x0;
@@ -29,9 +43,9 @@ fn setup() -> (Simulation, State) {
     (sim, x)
 }
 
-#[divan::bench]
-fn closed_loop_evaluation(bencher: divan::Bencher) {
-    let (sim, x) = setup();
+#[divan::bench(args = PAIRS)]
+fn closed_loop_evaluation(bencher: divan::Bencher, pair: &str) {
+    let (sim, x) = setup(pair);
     let mut data = ChainData::default();
     let cstate = sim.initial_controller_state(&mut data);
     bencher.bench_local(|| {
@@ -47,9 +61,9 @@ fn closed_loop_evaluation(bencher: divan::Bencher) {
     });
 }
 
-#[divan::bench]
-fn rk4_step(bencher: divan::Bencher) {
-    let (sim, x) = setup();
+#[divan::bench(args = PAIRS)]
+fn rk4_step(bencher: divan::Bencher, pair: &str) {
+    let (sim, x) = setup(pair);
     let mut data = ChainData::default();
     let mut cstate = sim.initial_controller_state(&mut data);
     bencher.bench_local(|| {
@@ -60,54 +74,54 @@ fn rk4_step(bencher: divan::Bencher) {
     });
 }
 
-#[divan::bench]
-fn stage_forward_kinematics(bencher: divan::Bencher) {
-    let (sim, x) = setup();
+#[divan::bench(args = PAIRS)]
+fn full_preset_one_simulated_second(bencher: divan::Bencher, pair: &str) {
+    let mut s = preset(preset_of(pair)).unwrap().scenario;
+    s.sim.duration = 1.0;
+    let sim = Simulation::new(&s).unwrap();
+    bencher.bench_local(|| sim.run(&mut coopsim_sim::NoObserver).unwrap());
+}
+
+#[divan::bench(args = PAIRS)]
+fn stage_forward_kinematics(bencher: divan::Bencher, pair: &str) {
+    let (sim, x) = setup(pair);
     let mut kin = ArmKinematics::default();
-    let q = halves(&x.q)[0];
+    let q = sim.model.part(&x.q, 0);
     bencher.bench_local(|| forward_kinematics(&sim.model.arms[0], black_box(&q), &mut kin));
 }
 
-#[divan::bench]
-fn stage_mass_matrix(bencher: divan::Bencher) {
-    let (sim, x) = setup();
+#[divan::bench(args = PAIRS)]
+fn stage_mass_matrix(bencher: divan::Bencher, pair: &str) {
+    let (sim, x) = setup(pair);
     let mut kin = ArmKinematics::default();
-    forward_kinematics(&sim.model.arms[0], &halves(&x.q)[0], &mut kin);
+    forward_kinematics(&sim.model.arms[0], &sim.model.part(&x.q, 0), &mut kin);
     bencher.bench_local(|| mass_matrix(&sim.model.arms[0], black_box(&kin)));
 }
 
-#[divan::bench]
-fn stage_rnea(bencher: divan::Bencher) {
-    let (sim, x) = setup();
+#[divan::bench(args = PAIRS)]
+fn stage_rnea(bencher: divan::Bencher, pair: &str) {
+    let (sim, x) = setup(pair);
     let mut kin = ArmKinematics::default();
-    forward_kinematics(&sim.model.arms[0], &halves(&x.q)[0], &mut kin);
-    let qd = halves(&x.qd)[0];
+    forward_kinematics(&sim.model.arms[0], &sim.model.part(&x.q, 0), &mut kin);
+    let qd = sim.model.part(&x.qd, 0);
     bencher.bench_local(|| {
         rnea(
             &sim.model.arms[0],
             black_box(&kin),
             &qd,
-            &Vec6::zeros(),
+            &JVec::zeros(),
             &sim.model.gravity,
         )
     });
 }
 
-#[divan::bench]
-fn stage_chain_factor(bencher: divan::Bencher) {
-    let (sim, x) = setup();
+#[divan::bench(args = PAIRS)]
+fn stage_chain_factor(bencher: divan::Bencher, pair: &str) {
+    let (sim, x) = setup(pair);
     let mut data = ChainData::default();
     update_positions(&sim.model, &x.q, &mut data);
     update_dynamics(&sim.model, &x.qd, &mut data);
     bencher.bench_local(|| ChainFactor::new(&sim.model, black_box(&x.qd), &data).unwrap());
-}
-
-#[divan::bench]
-fn full_preset_one_simulated_second(bencher: divan::Bencher) {
-    let mut s = preset("inconsistent_pd").unwrap().scenario;
-    s.sim.duration = 1.0;
-    let sim = Simulation::new(&s).unwrap();
-    bencher.bench_local(|| sim.run(&mut coopsim_sim::NoObserver).unwrap());
 }
 
 #[divan::bench]
@@ -118,28 +132,32 @@ fn stage_cholesky12(bencher: divan::Bencher) {
             a[(i, j)] += 1.0 / (1.0 + (i + j) as f64);
         }
     }
-    bencher.bench_local(|| coopsim_sim::cholesky::Cholesky::new(&black_box(a)).unwrap());
+    bencher.bench_local(|| Cholesky::new(&black_box(a)).unwrap());
 }
 
-#[divan::bench]
-fn stage_cholesky6_solve6(bencher: divan::Bencher) {
-    let mut a = Mat6::identity() * 3.0;
-    for i in 0..6 {
-        for j in 0..6 {
-            a[(i, j)] += 1.0 / (1.0 + (i + j) as f64);
+/// Factor and solve of an n x n joint-space matrix with 6 right-hand sides (M^-1 J^T).
+#[divan::bench(args = [6, 7])]
+fn stage_cholesky_n_solve6(bencher: divan::Bencher, n: usize) {
+    let mut a = JMat::zeros();
+    for i in 0..n {
+        for j in 0..n {
+            a[(i, j)] = 1.0 / (1.0 + (i + j) as f64) + if i == j { 3.0 } else { 0.0 };
         }
     }
+    let b = JacT::from_fn(|r, c| if r < n { (r + c) as f64 } else { 0.0 });
     bencher.bench_local(|| {
-        coopsim_sim::cholesky::Cholesky::new(&black_box(a))
+        Cholesky::new_n(&black_box(a), n)
             .unwrap()
-            .solve_matrix(&black_box(a))
+            .solve_matrix(&black_box(b))
     });
 }
 
 /// Compiling a scenario (validation, models, initial checks, the paper's prediction):
-/// the serial part of every run and of a sweep's expansion.
-#[divan::bench(args = ["inconsistent_pd", "object_mass_error", "general_grasp"])]
+/// the serial part of every run and of a sweep's expansion. The Panda presets include
+/// parsing the URDF and cutting the chain; `panda_pair_ik` solves both arms' inverse
+/// kinematics from the object pose.
+#[divan::bench(args = ["inconsistent_pd", "object_mass_error", "general_grasp", "panda_pair", "panda_ur5", "panda_pair_ik"])]
 fn compile_scenario(bencher: divan::Bencher, name: &str) {
-    let s = coopsim_sim::presets::preset(name).unwrap().scenario;
+    let s = preset(name).unwrap().scenario;
     bencher.bench(|| Simulation::new(divan::black_box(&s)).unwrap());
 }

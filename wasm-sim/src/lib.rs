@@ -5,14 +5,24 @@
 //! Automatica 36 (2000) 879-887, with the conventions and corrections of the project's
 //! SPEC. Equation numbers in doc comments are the paper's.
 //!
-//! Architecture (after Pinocchio/MuJoCo): immutable models ([`robot::ArmModel`],
-//! [`chain::ChainModel`], [`control::Controller`]) apart from per-state data
-//! ([`robot::ArmKinematics`], [`chain::ChainData`], [`control::ControllerState`]);
-//! algorithms are free functions over them; [`simulation::Simulation`] compiles a
-//! scenario once and runs it. Pure Rust: no wasm, HTTP or async types here.
+//! Layout, by stage (after Pinocchio and MuJoCo):
+//! * [`model`]: arm models (DH, URDF, built-in robots) and the compile step that turns a
+//!   scenario into a [`Simulation`] (with the inverse-kinematics set-up);
+//! * [`dynamics`]: one arm's algorithms and the closed chain's KKT solve;
+//! * [`control`]: task-space variables, grasp algebra, the regulators;
+//! * [`analysis`]: the paper's equilibria, energy and the Lyapunov function;
+//! * [`sim`]: integration, recording, presets, sweeps.
+//!
+//! Immutable models ([`model::ArmModel`], [`dynamics::chain::ChainModel`],
+//! [`control::laws::Controller`]) stay apart from per-state data
+//! ([`dynamics::arm::ArmKinematics`], [`dynamics::chain::ChainData`],
+//! [`control::laws::ControllerState`]); algorithms are free functions over them. An arm
+//! has any number n of joints from 6 to [`dynamics::spatial::MAX_JOINTS`]; joint-space
+//! buffers have that fixed capacity, so a step never allocates. Pure Rust: no wasm, HTTP
+//! or async types here.
 //!
 //! ```
-//! let scenario = coopsim_sim::presets::preset("consistent").unwrap().scenario;
+//! let scenario = coopsim_sim::sim::presets::preset("consistent").unwrap().scenario;
 //! let mut short = scenario.clone();
 //! short.sim.duration = 0.05;
 //! short.sim.record_dt = 0.01;
@@ -21,23 +31,16 @@
 //! assert_eq!(result.series.len(), 6);
 //! ```
 
-pub mod chain;
-pub mod cholesky;
-mod clock;
-pub mod closed_loop;
+pub mod analysis;
 pub mod control;
-pub mod equilibrium;
-pub mod grasp;
+pub mod dynamics;
+pub mod model;
 #[cfg(any(feature = "plot", target_arch = "wasm32"))]
 pub mod plot;
-pub mod presets;
-pub mod rng;
-pub mod robot;
-pub mod simulation;
-pub mod spatial;
-pub mod sweep;
-pub mod taskspace;
+pub mod sim;
 #[cfg(target_arch = "wasm32")]
 pub mod wasm;
 
-pub use simulation::{NoObserver, Observer, RunError, Simulation, run_json};
+pub use sim::presets;
+pub use sim::simulation::{NoObserver, Observer, RunError, Simulation, run_json};
+pub use sim::sweep;

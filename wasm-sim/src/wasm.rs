@@ -1,11 +1,14 @@
 //! The browser binding (wasm32 only): the same v1 JSON in and out as the CLI and the
 //! server. JavaScript sees `presets()`, `validate(json)`, `run(json, progress)`,
-//! `ResultView` (plots on a canvas, with a time cursor) and `Skeleton` (joint positions
-//! for the 3D view).
+//! `robots()` and `inspect_urdf(text)` (the built-in robots, and a URDF's link tree for
+//! the base/tip pickers), `ResultView` (plots on a canvas, with a time cursor) and
+//! `Skeleton` (joint points and tool frames of any two chains, for the 3D view).
 
+use crate::dynamics::arm::{ArmKinematics, forward_kinematics};
+use crate::dynamics::spatial::{Frame, jvec};
+use crate::model::builtin;
+use crate::model::urdf::UrdfRobot;
 use crate::plot::{PlotKind, draw_run, draw_sweep};
-use crate::robot::{ArmKinematics, forward_kinematics};
-use crate::spatial::Vec6;
 use crate::{Simulation, presets};
 use coopsim_api::{SimResult, SweepResult};
 use plotters::prelude::IntoDrawingArea;
@@ -29,6 +32,51 @@ pub fn presets() -> String {
         })
         .collect();
     serde_json::to_string(&list).expect("presets serialise")
+}
+
+/// The built-in robots as JSON: `[{name, kind, n, base_link, tip_link, joints, license}]`
+/// (`kind` is `dh` or `urdf`; the URDF ones carry their license text).
+#[wasm_bindgen]
+pub fn robots() -> String {
+    let mut out = vec![serde_json::json!({
+        "name": "puma560", "kind": "dh", "n": 6, "title": "PUMA 560 (DH, Corke's parameters)",
+    })];
+    for (b, title) in [
+        (builtin::PANDA, "Franka Emika Panda (URDF, 7 joints)"),
+        (builtin::UR5, "Universal Robots UR5 (URDF, 6 joints)"),
+    ] {
+        out.push(serde_json::json!({
+            "name": b.name, "kind": "urdf", "n": b.ready.len(), "title": title,
+            "base_link": b.base_link, "tip_link": b.tip_link,
+            "locked_joints": b.locked_joints.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
+            "ready": b.ready, "license": b.license,
+        }));
+    }
+    serde_json::to_string(&out).unwrap_or_else(|_| "[]".into())
+}
+
+/// Reads a URDF document for the page's pickers: `{name, roots, links: [{name, parent,
+/// joint, type}], joints: [{name, type, parent, child}]}`, or `{error}` with the line and
+/// column of a malformed document.
+#[wasm_bindgen]
+pub fn inspect_urdf(text: &str) -> String {
+    let value = match UrdfRobot::parse(text) {
+        Err(e) => serde_json::json!({ "error": e }),
+        Ok(r) => {
+            let links: Vec<serde_json::Value> = r
+                .tree()
+                .into_iter()
+                .map(|(link, parent)| serde_json::json!({"name": link, "parent": parent}))
+                .collect();
+            let joints: Vec<serde_json::Value> = r
+                .joints
+                .iter()
+                .map(|j| serde_json::json!({"name": j.name, "type": j.kind.name(), "parent": j.parent, "child": j.child, "limits": j.limits}))
+                .collect();
+            serde_json::json!({"name": r.name, "roots": r.roots(), "links": links, "joints": joints})
+        }
+    };
+    value.to_string()
 }
 
 /// Validates a scenario (structure and the compile-time checks: grasp residual, singular
@@ -103,7 +151,8 @@ impl ResultView {
         self.result.series.get(i).map_or(f64::NAN, |s| s.t)
     }
 
-    /// `[q (12), object position (3), object orientation w, x, y, z (4)]` of sample `i`.
+    /// `[q (n_1 + n_2), object position (3), object orientation w, x, y, z (4)]` of
+    /// sample `i`.
     pub fn state(&self, i: usize) -> Vec<f64> {
         let Some(s) = self.result.series.get(i) else {
             return Vec::new();
@@ -145,19 +194,52 @@ impl Skeleton {
         })
     }
 
-    /// For joint positions `q` (12): per arm the base, the six DH frame origins and the
-    /// tool origin, world [m]: 2 x 8 points x 3 coordinates.
+    /// Joints of each arm, `[n_1, n_2]`.
+    pub fn dofs(&self) -> Vec<usize> {
+        self.sim.model.n().to_vec()
+    }
+
+    /// The initial configuration `[q_1; q_2]` (given, or solved by inverse kinematics).
+    pub fn q0(&self) -> Vec<f64> {
+        self.sim.x0.q.as_slice()[..self.sim.model.dofs()].to_vec()
+    }
+
+    /// For joint positions `q` (n_1 + n_2): per arm its base, the origin of every body
+    /// frame and the tool origin, world [m]: `(n_i + 2) x 3` numbers per arm, arm 1 first.
     pub fn points(&self, q: &[f64]) -> Vec<f64> {
-        let mut out = Vec::with_capacity(48);
-        for (i, arm) in self.sim.model.arms.iter().enumerate() {
-            let qi = Vec6::from_fn(|k, _| q.get(6 * i + k).copied().unwrap_or(0.0));
-            let mut kin = ArmKinematics::default();
-            forward_kinematics(arm, &qi, &mut kin);
-            for f in kin.frames.iter().chain(std::iter::once(&kin.tool)) {
+        let mut out = Vec::new();
+        for (i, kin) in self.kinematics(q).iter().enumerate() {
+            let n = self.sim.model.arms[i].n;
+            for f in kin.frames[..=n].iter().chain(std::iter::once(&kin.tool)) {
                 out.extend_from_slice(f.pos.as_slice());
             }
         }
         out
+    }
+
+    /// The two tool frames at `q`: per arm the origin and the unit x, y, z axes, world:
+    /// 12 numbers per arm.
+    pub fn tools(&self, q: &[f64]) -> Vec<f64> {
+        let mut out = Vec::new();
+        for kin in self.kinematics(q) {
+            let t: Frame = kin.tool;
+            out.extend_from_slice(t.pos.as_slice());
+            for c in 0..3 {
+                out.extend_from_slice(t.rot.column(c).as_slice());
+            }
+        }
+        out
+    }
+
+    fn kinematics(&self, q: &[f64]) -> [ArmKinematics; 2] {
+        let m = &self.sim.model;
+        std::array::from_fn(|i| {
+            let (o, n) = (m.offset(i), m.arms[i].n);
+            let qi = jvec(q.get(o..o + n).unwrap_or(&[]));
+            let mut kin = ArmKinematics::default();
+            forward_kinematics(&m.arms[i], &qi, &mut kin);
+            kin
+        })
     }
 
     /// Half extents of a box drawn for the object [m]: from the grasp points.

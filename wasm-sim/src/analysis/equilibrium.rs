@@ -8,12 +8,19 @@
 //!   `W K_p e = W J^-T (g_e - g_e-hat)` (6 equations), then (62c)
 //!   `h_int = h_int,d + (I + K_f)^-1 [Sigma V^+ K_p e - V^+ J^-T (g_e - g_e-hat)]`.
 //!
-//! Both use the stable branch `eta~_i >= 0` ({-1, 0} is unstable, (53)-(54)).
+//! * Redundant arms (n_i > 6, SPEC §9) with exact gravity compensation: the task-space
+//!   conditions are unchanged, `W K_p e = 0` on the closed chain, but the joint
+//!   configuration depends on the transient. Newton's method on the object pose (6
+//!   unknowns) solves them; only task-space quantities are predicted. Under imperfect
+//!   gravity compensation a redundant arm's self-motion settles where the transient takes
+//!   it, so no prediction is made.
+//!
+//! All use the stable branch `eta~_i >= 0` ({-1, 0} is unstable, (53)-(54)).
 
-use crate::chain::{ChainData, ChainModel, update_dynamics, update_positions};
-use crate::control::Controller;
-use crate::spatial::*;
-use crate::taskspace::CooperativeSetpoints;
+use crate::control::laws::Controller;
+use crate::control::taskspace::{CooperativeSetpoints, ee_error};
+use crate::dynamics::chain::{ChainData, ChainModel, update_dynamics, update_positions};
+use crate::dynamics::spatial::*;
 use coopsim_api::{ControlLaw, Prediction, PredictionMethod};
 
 /// A grasp counts as a virtual-stick grasp when both tool origins are within this
@@ -44,15 +51,27 @@ pub fn predict(
     model: &ChainModel,
     ctrl: &Controller,
     setpoints: &CooperativeSetpoints,
-    q_start: &Vec12,
+    q_start: &ChainVec,
 ) -> Option<Result<Prediction, PredictionFailure>> {
     if ctrl.law == ControlLaw::ZeroTorque {
         return None;
     }
-    if is_virtual_stick(model) && ctrl.gravity.enabled && ctrl.gravity.exact {
+    let exact = ctrl.gravity.enabled && ctrl.gravity.exact;
+    if is_virtual_stick(model) && exact {
         return Some(Ok(closed_form(ctrl, setpoints)));
     }
-    Some(numerical(model, ctrl, q_start))
+    let n = model.n();
+    if n == [6, 6] {
+        let q = Vec12::from_fn(|k, _| q_start[k]);
+        return Some(numerical(model, ctrl, &q));
+    }
+    if exact {
+        return Some(task_space(model, ctrl, q_start));
+    }
+    Some(Err(format!(
+        "a redundant arm (n = {} and {}) under imperfect gravity compensation settles where its self-motion takes it: the steady state depends on the transient",
+        n[0], n[1]
+    )))
 }
 
 /// (62c)/(58): `h_int,d + (I + K_f)^-1 x`, or `x` without force feedback.
@@ -101,23 +120,26 @@ struct Residual {
     jt_inv_dg: Vec12,
 }
 
+/// Residual for two 6-joint arms (`q` = the 12 joint positions).
 fn residual(
     model: &ChainModel,
     ctrl: &Controller,
     q: &Vec12,
 ) -> Result<Residual, PredictionFailure> {
     let mut data = ChainData::default();
-    update_positions(model, q, &mut data);
-    update_dynamics(model, &Vec12::zeros(), &mut data);
+    let q = chain_vec(&q.as_slice()[..6], &q.as_slice()[6..]).ok_or("not two 6-joint arms")?;
+    update_positions(model, &q, &mut data);
+    update_dynamics(model, &ChainVec::zeros(), &mut data);
     // Stable branch: eta~_i = Q_id . Q_i >= 0.
     let quats: [Quat; 2] =
         std::array::from_fn(|i| same_hemisphere(data.kin[i].tool.quat(), &ctrl.setpoints.q_d[i]));
     let (e, _) = ctrl.errors(&data, &quats);
     let dg = Controller::gravity_true(model, &data) - ctrl.gravity_estimate(model, &data);
-    let dgs = halves(&dg);
+    let dgs = halves(&Vec12::from_fn(|k, _| dg[k]));
     let mut jt_inv_dg = Vec12::zeros();
     for i in 0..2 {
-        let lu = data.kin[i].jacobian.transpose().lu();
+        let j6: Mat6 = data.kin[i].jacobian.fixed_view::<6, 6>(0, 0).into_owned();
+        let lu = j6.transpose().lu();
         let x = lu.solve(&dgs[i]).ok_or_else(|| {
             format!(
                 "the Jacobian of arm {} is singular at the equilibrium: (61c) needs J^-T",
@@ -139,7 +161,7 @@ fn residual(
     })
 }
 
-/// Numerical equilibrium by damped Newton from `q_start`.
+/// Numerical equilibrium of two 6-joint arms by damped Newton from `q_start`.
 pub fn numerical(
     model: &ChainModel,
     ctrl: &Controller,
@@ -205,6 +227,107 @@ pub fn numerical(
         method: PredictionMethod::Numerical,
         ee_errors: as_pairs(&res.e),
         h_int: with_force_feedback(ctrl, x).into(),
-        q: Some(q.into()),
+        q: Some(q.as_slice().to_vec()),
+    })
+}
+
+/// Errors (21) and `W K_p e` with the tool frames placed by the object pose `x_w_o`.
+fn task_space_residual(model: &ChainModel, ctrl: &Controller, x_w_o: &Frame) -> (Vec6, Vec12) {
+    let sp = &ctrl.setpoints;
+    let tools = [
+        x_w_o.compose(&model.grasps[0]),
+        x_w_o.compose(&model.grasps[1]),
+    ];
+    let mut e = Vec12::zeros();
+    for i in 0..2 {
+        let q = same_hemisphere(tools[i].quat(), &sp.q_d[i]);
+        let (ei, _) = ee_error(&sp.p_d[i], &sp.q_d[i], &tools[i].pos, &q);
+        e.fixed_rows_mut::<6>(6 * i).copy_from(&ei);
+    }
+    let grasp =
+        crate::control::grasp::Grasp::new(tools[0].pos - x_w_o.pos, tools[1].pos - x_w_o.pos);
+    (grasp.w(&ctrl.kp.component_mul(&e)), e)
+}
+
+/// The object pose moved by `d = [dp; dtheta]` (world axes).
+fn moved(x: &Frame, d: &Vec6) -> Frame {
+    let dtheta = ang(d);
+    let angle = dtheta.norm();
+    let rot = if angle > 0.0 {
+        axis_angle_matrix(&(dtheta / angle), angle) * x.rot
+    } else {
+        x.rot
+    };
+    Frame::new(rot, x.pos + lin(d))
+}
+
+/// Task-space equilibrium `W K_p e = 0` by damped Newton on the object pose, from the
+/// object pose at `q_start` (redundant arms, exact gravity compensation).
+pub fn task_space(
+    model: &ChainModel,
+    ctrl: &Controller,
+    q_start: &ChainVec,
+) -> Result<Prediction, PredictionFailure> {
+    let mut data = ChainData::default();
+    update_positions(model, q_start, &mut data);
+    let mut x = data.object;
+    let (mut r, mut e) = task_space_residual(model, ctrl, &x);
+    let mut converged = false;
+    for _ in 0..NEWTON_MAX_ITERATIONS {
+        let mut jac = Mat6::zeros();
+        for k in 0..6 {
+            let mut d = Vec6::zeros();
+            d[k] = NEWTON_FD_STEP;
+            let rp = task_space_residual(model, ctrl, &moved(&x, &d)).0;
+            let rm = task_space_residual(model, ctrl, &moved(&x, &(-d))).0;
+            jac.set_column(k, &((rp - rm) / (2.0 * NEWTON_FD_STEP)));
+        }
+        let step = jac
+            .lu()
+            .solve(&(-r))
+            .ok_or("the task-space equilibrium equations are singular (Newton Jacobian)")?;
+        let mut alpha = 1.0;
+        let mut accepted = None;
+        for _ in 0..30 {
+            let trial = moved(&x, &(step * alpha));
+            let (rt, et) = task_space_residual(model, ctrl, &trial);
+            if rt.norm() < r.norm() * (1.0 - 1e-4 * alpha) + 1e-300 {
+                accepted = Some((trial, rt, et));
+                break;
+            }
+            alpha *= 0.5;
+        }
+        let small = step.amax() * alpha < NEWTON_STEP_TOLERANCE;
+        match accepted {
+            Some((trial, rt, et)) => {
+                x = trial;
+                r = rt;
+                e = et;
+            }
+            None => {
+                converged = step.amax() < 1e-9;
+                break;
+            }
+        }
+        if small {
+            converged = true;
+            break;
+        }
+    }
+    if !converged {
+        return Err(format!(
+            "Newton's method on the object pose did not converge (residual {:e})",
+            r.norm()
+        ));
+    }
+    let tools = [x.compose(&model.grasps[0]), x.compose(&model.grasps[1])];
+    let grasp = crate::control::grasp::Grasp::new(tools[0].pos - x.pos, tools[1].pos - x.pos);
+    let u = ctrl.kp.component_mul(&e);
+    let h_int = with_force_feedback(ctrl, ctrl.sigma.component_mul(&grasp.v_pinv(&u)));
+    Ok(Prediction {
+        method: PredictionMethod::NumericalTaskSpace,
+        ee_errors: as_pairs(&e),
+        h_int: h_int.into(),
+        q: None,
     })
 }

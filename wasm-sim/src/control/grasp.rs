@@ -11,7 +11,7 @@
 //! `[W; V^+]` is the exact inverse of `[W^+ V]` (SPEC §4). The Moore-Penrose pseudoinverse
 //! is deliberately not used: for `r_i != 0` it creates internal forces.
 
-use crate::spatial::*;
+use crate::dynamics::spatial::*;
 
 /// The two virtual sticks `r_1`, `r_2` (world axes, m).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

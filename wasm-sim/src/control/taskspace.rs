@@ -1,7 +1,7 @@
 //! Cooperative task-space variables (1)-(7), the set-point mapping (14)-(19) and the
 //! end-effector errors (21), with unit quaternions (Hamilton product).
 
-use crate::spatial::*;
+use crate::dynamics::spatial::*;
 use std::fmt;
 
 /// Below this |eta_r| the relative rotation is taken as pi, where the absolute

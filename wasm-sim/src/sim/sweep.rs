@@ -6,9 +6,9 @@
 //! Error fields are JSON pointers into the request body (`prefix` is where the base
 //! sits in it, e.g. `""` for a job, `/sweep/base` for a sweep's base).
 
-use crate::presets;
-use crate::rng::Rng;
-use crate::simulation::Simulation;
+use crate::sim::presets;
+use crate::sim::rng::Rng;
+use crate::sim::simulation::Simulation;
 use coopsim_api::error::escape_token;
 use coopsim_api::{
     Aggregate, FieldError, GridAxis, MonteCarloSpec, PerturbationMode, Scenario, SimResult,

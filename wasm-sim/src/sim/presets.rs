@@ -1,13 +1,17 @@
 //! Built-in scenarios for teaching and demos. Geometry: two PUMA 560s facing each other
 //! 1.3 m apart, holding a 3 kg box (the reference scenarios' set-up).
 
-use crate::spatial::*;
+use crate::dynamics::spatial::*;
 use coopsim_api::{
     ForceFeedbackMode, ForceFeedbackSpec, Pose, QuaternionBranch, Scenario, SensorSpec,
 };
 
 /// The reference geometry with inconsistent set-points under law (20).
 const BASE_JSON: &str = include_str!("preset_base.json");
+/// Two Pandas holding a bar from above (the geometry of the reference run dev5).
+const PANDA_PAIR_JSON: &str = include_str!("preset_panda_pair.json");
+/// A Panda and a UR5 holding a bar from above (the geometry of the reference run dev6).
+const PANDA_UR5_JSON: &str = include_str!("preset_panda_ur5.json");
 
 /// A named, described scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -20,7 +24,46 @@ pub struct Preset {
 }
 
 fn base() -> Scenario {
-    serde_json::from_str(BASE_JSON).expect("embedded preset base is a valid scenario")
+    scenario(BASE_JSON)
+}
+
+/// An embedded preset file (part of the build; every preset is compiled by the tests).
+fn scenario(json: &str) -> Scenario {
+    serde_json::from_str(json).expect("embedded preset is a valid scenario")
+}
+
+/// The scenario with its arms' q0 replaced by the object's initial pose (rounded to
+/// 0.1 mm and 1e-9), so that the configuration is solved by inverse kinematics.
+fn from_object_pose(mut s: Scenario) -> Scenario {
+    let sim = crate::Simulation::new(&s).expect("preset scenario compiles");
+    let mut data = crate::dynamics::chain::ChainData::default();
+    crate::dynamics::chain::update_positions(&sim.model, &sim.x0.q, &mut data);
+    let x = data.object;
+    let q = positive_scalar(x.quat());
+    let round = |v: f64, step: f64| (v / step).round() * step;
+    let (w, i, j, k) = (
+        round(q.w, 1e-9),
+        round(q.i, 1e-9),
+        round(q.j, 1e-9),
+        round(q.k, 1e-9),
+    );
+    s.object.pose0 = Some(Pose {
+        position: [
+            round(x.pos.x, 1e-4),
+            round(x.pos.y, 1e-4),
+            round(x.pos.z, 1e-4),
+        ],
+        orientation: coopsim_api::Quat {
+            w,
+            x: i,
+            y: j,
+            z: k,
+        },
+    });
+    for arm in &mut s.arms {
+        arm.q0 = None;
+    }
+    s
 }
 
 fn consistent(mut s: Scenario) -> Scenario {
@@ -70,16 +113,12 @@ fn general_grasp(mut s: Scenario) -> Scenario {
 }
 
 /// The cooperative variables (1)-(7) of the scenario's initial configuration.
-fn initial_pose(s: &Scenario) -> crate::taskspace::Cooperative {
-    use crate::robot::{ArmKinematics, ArmModel, forward_kinematics};
-    let tool = |i: usize| {
-        let arm = ArmModel::from_spec(&s.arms[i], i).expect("preset arm is valid");
-        let mut kin = ArmKinematics::default();
-        forward_kinematics(&arm, &Vec6::from_column_slice(&s.arms[i].q0), &mut kin);
-        kin.tool
-    };
-    let (t1, t2) = (tool(0), tool(1));
-    crate::taskspace::cooperative(&t1.pos, &t1.quat(), &t2.pos, &t2.quat())
+fn initial_pose(s: &Scenario) -> crate::control::taskspace::Cooperative {
+    let sim = crate::Simulation::new(s).expect("preset scenario compiles");
+    let mut data = crate::dynamics::chain::ChainData::default();
+    crate::dynamics::chain::update_positions(&sim.model, &sim.x0.q, &mut data);
+    let (t1, t2) = (data.kin[0].tool, data.kin[1].tool);
+    crate::control::taskspace::cooperative(&t1.pos, &t1.quat(), &t2.pos, &t2.quat())
         .expect("preset tools are not rotated by pi")
 }
 
@@ -185,8 +224,9 @@ pub fn presets() -> Vec<Preset> {
         s,
     ));
     let mut s = consistent(b.clone());
-    s.controller.gravity_compensation.link_mass_scale =
-        Some([1.0, 0.9, 0.9, 1.0, 1.0, 1.0, 1.0, 1.1, 1.1, 1.0, 1.0, 1.0]);
+    s.controller.gravity_compensation.link_mass_scale = Some(vec![
+        1.0, 0.9, 0.9, 1.0, 1.0, 1.0, 1.0, 1.1, 1.1, 1.0, 1.0, 1.0,
+    ]);
     out.push(named(
         "link_mass_error",
         "Imperfect gravity compensation: link masses off by 10%",
@@ -206,6 +246,24 @@ pub fn presets() -> Vec<Preset> {
         "Escape from the unstable equilibrium {-1, 0}",
         "The arms start 0.05 rad from a consistent set-point with the quaternion signs on the antipodal branch, eta~_i near -1: physically almost at rest at the set-point, but next to the equilibrium {-1, 0} of (39) where V = 8 k_pO (53). The perturbation puts V below that value (54), so the system cannot return: it leaves, turning the end effectors through a full turn to the stable equilibrium eta~_i = 1, with V decreasing all the way.",
         s,
+    ));
+    out.push(named(
+        "panda_pair",
+        "Two Franka Pandas (7 joints each), consistent set-points",
+        "Two 7-joint arms from the Panda's URDF (panda_link0 to panda_hand, fingers locked 3 cm open and merged into the hand) hold a 1.5 kg bar from above. Law (20) is used as written with J^T of size 7 x 6; K_D also damps each arm's self-motion. The task-space errors and the internal wrench go to zero as for the PUMA pair; the final joint configuration depends on the transient (the arms are redundant), the task-space equilibrium does not.",
+        scenario(PANDA_PAIR_JSON),
+    ));
+    out.push(named(
+        "panda_ur5",
+        "A Panda and a UR5: two different arms, inconsistent set-points",
+        "A 7-joint Panda (arm 1) and a 6-joint UR5 (arm 2, base_link to tool0) hold a 2 kg bar; the set-points ask for a relative displacement of 1.1 cm and 4 degrees that the rigid grasp forbids. The steady internal wrench is the virtual-stick closed form (26), h_int = V^+ K_p e_ss, whatever the arms: the scheme lives in task space.",
+        scenario(PANDA_UR5_JSON),
+    ));
+    out.push(named(
+        "panda_pair_ik",
+        "Two Pandas set up from the object's pose (inverse kinematics)",
+        "The same two Pandas, but the scenario gives no joint angles: object.pose0 says where the bar starts, and each arm's configuration is solved by inverse kinematics (damped least squares on SE(3), redundancy resolved toward the Panda's ready pose) so that the closed chain closes at t = 0. The solved q0 is echoed in the result.",
+        from_object_pose(scenario(PANDA_PAIR_JSON)),
     ));
     out
 }

@@ -2,11 +2,11 @@
 //! internal-force feedback (55)-(56), imperfect gravity compensation (60), and a
 //! zero-torque law for passive tests.
 
-use crate::chain::{ChainData, ChainModel};
-use crate::rng::Rng;
-use crate::robot::{gravity_torque, potential_energy};
-use crate::spatial::*;
-use crate::taskspace::{EndEffectorSetpoints, ee_error};
+use crate::control::taskspace::{EndEffectorSetpoints, ee_error};
+use crate::dynamics::arm::{gravity_torque, potential_energy};
+use crate::dynamics::chain::{ChainData, ChainModel};
+use crate::dynamics::spatial::*;
+use crate::sim::rng::Rng;
 use coopsim_api::{ControlLaw, ForceFeedbackMode, QuaternionBranch};
 
 /// Internal-force feedback (55)-(56).
@@ -40,8 +40,8 @@ pub struct GravityCompensation {
     pub enabled: bool,
     /// Estimated object mass [kg].
     pub object_mass: f64,
-    /// Link-mass factors of the controller's arm models.
-    pub link_mass_scale: [[f64; 6]; 2],
+    /// Body-mass factors of the controller's arm models (per arm, n_i used).
+    pub link_mass_scale: [JVec; 2],
     /// True when the estimate equals the true model (perfect compensation).
     pub exact: bool,
 }
@@ -50,18 +50,18 @@ pub struct GravityCompensation {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Controller {
     pub law: ControlLaw,
-    /// Diagonal of K_p = diag(K_pP, k_pO I, K_pP, k_pO I).
+    /// Diagonal of K_p = diag(K_pP, k_pO I, K_pP, k_pO I) (task space).
     pub kp: Vec12,
-    /// Diagonal of K_d.
-    pub kd: Vec12,
+    /// Diagonal of K_d (joint space, stacked n_1 + n_2).
+    pub kd: ChainVec,
     /// Diagonal of Sigma.
     pub sigma: Vec6,
     pub force_feedback: Option<ForceFeedback>,
     pub gravity: GravityCompensation,
     pub setpoints: EndEffectorSetpoints,
     pub branch: QuaternionBranch,
-    /// Torque limits when saturation is on.
-    pub saturation: Option<Vec12>,
+    /// Torque limits when saturation is on (stacked).
+    pub saturation: Option<ChainVec>,
 }
 
 /// The controller's state: quaternion signs, sampled force measurement, noise generator.
@@ -115,8 +115,8 @@ impl ControllerState {
 /// The task-space part of the control action at one state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlAction {
-    /// tau without the force-feedback term [N m].
-    pub tau: Vec12,
+    /// tau without the force-feedback term [N m, N], stacked.
+    pub tau: ChainVec,
     /// e = [e_1; e_2] (21).
     pub e: Vec12,
     /// Q~_i = Q_id * Q_i^-1 with the tracked signs.
@@ -140,14 +140,14 @@ impl Controller {
     }
 
     /// g_e-hat (60) (or g_e of (20) under perfect compensation); zero when disabled.
-    pub fn gravity_estimate(&self, model: &ChainModel, data: &ChainData) -> Vec12 {
+    pub fn gravity_estimate(&self, model: &ChainModel, data: &ChainData) -> ChainVec {
         if !self.gravity.enabled {
-            return Vec12::zeros();
+            return ChainVec::zeros();
         }
         let g = if self.gravity.exact {
-            stack(&data.gravity_torque[0], &data.gravity_torque[1])
+            model.stack(&data.gravity_torque[0], &data.gravity_torque[1])
         } else {
-            stack(
+            model.stack(
                 &gravity_torque(
                     &model.arms[0],
                     &data.kin[0],
@@ -167,8 +167,8 @@ impl Controller {
     }
 
     /// The true g_e = g + J^T W^+ g_o.
-    pub fn gravity_true(model: &ChainModel, data: &ChainData) -> Vec12 {
-        let g = stack(&data.gravity_torque[0], &data.gravity_torque[1]);
+    pub fn gravity_true(model: &ChainModel, data: &ChainData) -> ChainVec {
+        let g = model.stack(&data.gravity_torque[0], &data.gravity_torque[1]);
         let g_o = vec6(&(-model.object.mass * model.gravity), &Vec3::zeros());
         g + data.j_t(&data.grasp.w_pinv(&g_o))
     }
@@ -181,13 +181,13 @@ impl Controller {
         &self,
         model: &ChainModel,
         data: &ChainData,
-        qd: &Vec12,
+        qd: &ChainVec,
         state: &ControllerState,
     ) -> ControlAction {
         let q = self.signed_quats(data, state);
         let (e, q_err) = self.errors(data, &q);
         let tau = match self.law {
-            ControlLaw::ZeroTorque => Vec12::zeros(),
+            ControlLaw::ZeroTorque => ChainVec::zeros(),
             ControlLaw::TaskSpace => {
                 let u = self.kp.component_mul(&e);
                 data.j_t(&data.grasp.filter(&self.sigma, &u)) - self.kd.component_mul(qd)
@@ -212,7 +212,8 @@ impl Controller {
 
     /// U_g - U_g-hat of (63): true minus estimated gravitational potential [J].
     pub fn gravity_potential_mismatch(&self, model: &ChainModel, data: &ChainData) -> f64 {
-        let true_u = gravitational_potential(model, data, &[[1.0; 6]; 2], model.object.mass);
+        let ones = [JVec::repeat(1.0); 2];
+        let true_u = gravitational_potential(model, data, &ones, model.object.mass);
         let est_u = if self.gravity.enabled {
             gravitational_potential(
                 model,
@@ -231,7 +232,7 @@ impl Controller {
 pub fn gravitational_potential(
     model: &ChainModel,
     data: &ChainData,
-    link_mass_scale: &[[f64; 6]; 2],
+    link_mass_scale: &[JVec; 2],
     object_mass: f64,
 ) -> f64 {
     let arms: f64 = (0..2)

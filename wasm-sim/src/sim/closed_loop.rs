@@ -1,11 +1,11 @@
 //! One evaluation of the closed-loop system: plant (8), (9), (12) under the controller,
 //! including the internal-force loop (55)-(56) and optional torque saturation.
 
-use crate::chain::{
-    ChainAccel, ChainData, ChainFactor, ChainModel, update_dynamics, update_positions,
+use crate::control::laws::{ControlAction, Controller, ControllerState};
+use crate::dynamics::chain::{
+    ChainAccel, ChainData, ChainModel, SingularChain, update_dynamics, update_kkt, update_positions,
 };
-use crate::control::{ControlAction, Controller, ControllerState};
-use crate::spatial::*;
+use crate::dynamics::spatial::*;
 use coopsim_api::ForceFeedbackMode;
 use nalgebra::Vector3;
 use std::fmt;
@@ -14,16 +14,18 @@ use std::fmt;
 /// `[int qd^T tau, int qd^T K_d qd, int qd^T F qd]` [J].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct State {
-    pub q: Vec12,
-    pub qd: Vec12,
+    /// Joint positions, stacked `[q_1; q_2]` [rad, m].
+    pub q: ChainVec,
+    /// Joint velocities, stacked.
+    pub qd: ChainVec,
     pub energy: Vector3<f64>,
 }
 
 /// Time derivative of [`State`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Derivative {
-    pub qd: Vec12,
-    pub qdd: Vec12,
+    pub qd: ChainVec,
+    pub qdd: ChainVec,
     pub power: Vector3<f64>,
 }
 
@@ -43,8 +45,8 @@ impl State {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Evaluation {
     pub accel: ChainAccel,
-    /// Applied joint torques [N m].
-    pub tau: Vec12,
+    /// Applied joint torques [N m, N], stacked.
+    pub tau: ChainVec,
     pub action: ControlAction,
     /// Internal wrench V^+ h [N, N m].
     pub h_int: Vec6,
@@ -56,22 +58,45 @@ pub struct Evaluation {
 /// A run-time failure of the simulation (as opposed to bad input).
 #[derive(Debug, Clone, PartialEq)]
 pub enum SimError {
-    /// The closed chain's constraint system is singular.
-    Singular { t: f64 },
-    /// The state became non-finite or left any meaningful range.
+    /// The closed chain's dynamics are singular; `what` names the cause.
+    Singular { t: f64, what: String },
+    /// The state became non-finite or left any meaningful range: `t` is the last time at
+    /// which it was finite, `what` the quantity that failed first.
     Diverged { t: f64, what: String },
     /// The observer asked to stop.
     Cancelled { t: f64 },
 }
 
+impl SimError {
+    /// The error for a failed factorisation, naming the arm, joint and body at fault.
+    pub fn singular(model: &ChainModel, cause: SingularChain, t: f64) -> Self {
+        let what = match cause {
+            SingularChain::MassMatrix { arm, joint } => {
+                let a = &model.arms[arm];
+                format!(
+                    "the mass matrix of arm {} ({}) is not positive definite at joint {:?}: the bodies it moves, from {} on, have no mass or no inertia about its axis",
+                    arm + 1,
+                    a.name,
+                    a.joint_names.get(joint).map_or("?", String::as_str),
+                    a.body_name(joint)
+                )
+            }
+            SingularChain::Constraint => "the closed-chain constraint system is singular (both arms lost rank in a common direction): contact wrenches undetermined".to_string(),
+        };
+        SimError::Singular { t, what }
+    }
+}
+
 impl fmt::Display for SimError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            SimError::Singular { t } => write!(
-                f,
-                "at t = {t:.6} s the closed-chain constraint system is singular (both arms lost rank in a common direction): contact wrenches undetermined"
-            ),
-            SimError::Diverged { t, what } => write!(f, "diverged at t = {t:.6} s: {what}"),
+            SimError::Singular { t, what } => write!(f, "at t = {t:.6} s {what}"),
+            SimError::Diverged { t, what } => {
+                write!(
+                    f,
+                    "diverged after t = {t:.6} s (the last finite state): {what}"
+                )
+            }
             SimError::Cancelled { t } => write!(f, "cancelled at t = {t:.6} s"),
         }
     }
@@ -91,10 +116,10 @@ pub fn evaluate(
 ) -> Result<Evaluation, SimError> {
     update_positions(model, &x.q, data);
     update_dynamics(model, &x.qd, data);
-    let factor = ChainFactor::new(model, &x.qd, data).map_err(|_| SimError::Singular { t })?;
+    update_kkt(model, &x.qd, data).map_err(|e| SimError::singular(model, e, t))?;
     let action = ctrl.action(model, data, &x.qd, cstate);
     let mut tau = action.tau;
-    let mut accel = factor.solve(data, &tau);
+    let mut accel = data.kkt.solve(data, &tau);
     if let Some(ff) = &ctrl.force_feedback {
         // h_int,c (56) with h_int the current (algebraic) or last sampled measurement.
         let h_c = match ff.mode {
@@ -111,32 +136,40 @@ pub fn evaluate(
             }
         };
         tau += data.j_t(&data.grasp.v(&h_c));
-        accel = factor.solve(data, &tau);
+        accel = data.kkt.solve(data, &tau);
     }
     let mut saturated = false;
     if let Some(limit) = &ctrl.saturation {
-        for k in 0..12 {
+        for k in 0..model.dofs() {
             if tau[k].abs() > limit[k] {
                 tau[k] = tau[k].clamp(-limit[k], limit[k]);
                 saturated = true;
             }
         }
         if saturated {
-            accel = factor.solve(data, &tau);
+            accel = data.kkt.solve(data, &tau);
         }
     }
     let h_int = data.grasp.v_pinv(&accel.h);
-    let friction = stack(&model.arms[0].friction, &model.arms[1].friction);
+    let friction = model.friction();
     let qd = &x.qd;
+    let nt = model.dofs();
     let power = Vector3::new(
-        qd.dot(&tau),
-        qd.dot(&ctrl.kd.component_mul(qd)),
-        qd.dot(&friction.component_mul(qd)),
+        dot_n(qd, &tau, nt),
+        dot_n(qd, &ctrl.kd.component_mul(qd), nt),
+        dot_n(qd, &friction.component_mul(qd), nt),
     );
     if !accel.qdd.iter().all(|v| v.is_finite()) || !accel.h.iter().all(|v| v.is_finite()) {
+        let what = if !tau.iter().all(|v| v.is_finite()) {
+            "the control torques are not finite"
+        } else if !accel.h.iter().all(|v| v.is_finite()) {
+            "the contact wrenches are not finite"
+        } else {
+            "the joint accelerations are not finite"
+        };
         return Err(SimError::Diverged {
             t,
-            what: "non-finite joint accelerations or contact wrenches".into(),
+            what: what.into(),
         });
     }
     Ok(Evaluation {

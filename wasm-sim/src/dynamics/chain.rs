@@ -1,0 +1,539 @@
+//! The closed kinematic chain: two arms rigidly holding one object, (8), (9), (12).
+//!
+//! State: the n_1 + n_2 joint positions and velocities, stacked `[q_1; q_2]`. The object
+//! pose and twist follow from arm 1 through its rigid grasp (`X_W_O = X_W_T1 X_T1_O`); any
+//! violation of the grasp therefore shows up at arm 2 as the constraint drift `c` (SPEC §5).
+//!
+//! At every evaluation joint accelerations, object acceleration and all 12 contact
+//! wrenches are solved together from the KKT system
+//! ```text
+//! [ M   0    J^T ] [qdd ]   [ tau - C qd - F qd - g        ]
+//! [ 0   M_o  -W  ] [vo_d] = [ -(g_o + C_o v_o)             ]
+//! [ J  -W^T  0   ] [ h  ]   [ -Jdot qd + a_c - 2w c' - w^2 c ]
+//! ```
+//! by its Schur complement on h, `A = J M^-1 J^T + W^T M_o^-1 W`: 12 x 12 for any number
+//! of joints, since each arm has 6 task-space rows (Cholesky). J is never inverted: the
+//! solve stays valid through single-arm singularities and for redundant arms.
+
+use crate::control::grasp::Grasp;
+use crate::dynamics::arm::*;
+use crate::dynamics::cholesky::Cholesky;
+use crate::dynamics::spatial::*;
+use crate::model::ArmModel;
+
+/// The held object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectModel {
+    /// Mass [kg].
+    pub mass: f64,
+    /// Inertia about the centre of mass, object axes [kg m^2].
+    pub inertia: Mat3,
+    pub inertia_inv: Mat3,
+}
+
+/// Constraint stabilisation settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stabilization {
+    /// Baumgarte rate omega [1/s] (critically damped `c'' + 2 w c' + w^2 c = 0`); 0 disables.
+    pub baumgarte_rate: f64,
+    /// Project q and qd onto the constraint manifold after every step.
+    pub projection: bool,
+}
+
+/// The immutable model of the closed chain.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChainModel {
+    pub arms: [ArmModel; 2],
+    pub object: ObjectModel,
+    /// `X_O_Ti`: pose of tool frame i in the object frame.
+    pub grasps: [Frame; 2],
+    /// `X_Ti_O`.
+    pub grasps_inv: [Frame; 2],
+    /// Gravity acceleration, world [m/s^2].
+    pub gravity: Vec3,
+    pub stabilization: Stabilization,
+}
+
+impl ChainModel {
+    /// Joints of each arm.
+    #[inline]
+    pub fn n(&self) -> [usize; 2] {
+        [self.arms[0].n, self.arms[1].n]
+    }
+
+    /// Joints of both arms, n_1 + n_2.
+    #[inline]
+    pub fn dofs(&self) -> usize {
+        self.arms[0].n + self.arms[1].n
+    }
+
+    /// Where arm `i`'s entries start in a stacked vector.
+    #[inline]
+    pub fn offset(&self, i: usize) -> usize {
+        if i == 0 { 0 } else { self.arms[0].n }
+    }
+
+    /// Arm `i`'s part of a stacked joint vector.
+    #[inline]
+    pub fn part(&self, v: &ChainVec, i: usize) -> JVec {
+        arm_part(v, self.offset(i), self.arms[i].n)
+    }
+
+    /// `[a; b]` stacked.
+    #[inline]
+    pub fn stack(&self, a: &JVec, b: &JVec) -> ChainVec {
+        stack_arms(a, self.arms[0].n, b, self.arms[1].n)
+    }
+
+    /// The stacked viscous friction diagonal.
+    pub fn friction(&self) -> ChainVec {
+        self.stack(&self.arms[0].friction, &self.arms[1].friction)
+    }
+}
+
+/// Everything computed at one state (positions and velocities), grouped by stage.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChainData {
+    // --- kinematics (positions) ---
+    pub kin: [ArmKinematics; 2],
+    /// `X_W_O` from arm 1.
+    pub object: Frame,
+    /// Virtual sticks r_i = p_i - p_o.
+    pub grasp: Grasp,
+    /// Constraint violation `c` of arm 2: [p_2 - p_2*; rotation vector of R_2 R_2*^T].
+    pub drift: Vec6,
+    // --- velocities ---
+    /// Tool twists v_i = J_i qd_i.
+    pub v_ee: [Vec6; 2],
+    /// Object twist at the object point (from arm 1).
+    pub v_o: Vec6,
+    /// Constraint velocity `c' = v_2 - G_2^T v_o`.
+    pub drift_rate: Vec6,
+    // --- dynamics terms (per arm, n_i joints) ---
+    pub mass: [JMat; 2],
+    /// `C qd + g` per arm.
+    pub bias: [JVec; 2],
+    /// `g(q)` per arm (true model).
+    pub gravity_torque: [JVec; 2],
+    /// `Jdot qd` per arm.
+    pub jdot_qd: [Vec6; 2],
+    /// Joints of each arm (copied from the model by the positions stage).
+    pub n: [usize; 2],
+    // --- KKT stage ---
+    /// The factorised KKT system ([`update_kkt`]).
+    pub kkt: ChainFactor,
+}
+
+impl Default for ChainData {
+    fn default() -> Self {
+        Self {
+            kin: [ArmKinematics::default(); 2],
+            object: Frame::IDENTITY,
+            grasp: Grasp::default(),
+            drift: Vec6::zeros(),
+            v_ee: [Vec6::zeros(); 2],
+            v_o: Vec6::zeros(),
+            drift_rate: Vec6::zeros(),
+            mass: [JMat::zeros(); 2],
+            bias: [JVec::zeros(); 2],
+            gravity_torque: [JVec::zeros(); 2],
+            jdot_qd: [Vec6::zeros(); 2],
+            n: [0; 2],
+            kkt: ChainFactor::default(),
+        }
+    }
+}
+
+impl ChainData {
+    /// `J x` for a stacked joint vector: the 12 tool twists.
+    #[inline]
+    pub fn j(&self, x: &ChainVec) -> Vec12 {
+        let [n1, n2] = self.n;
+        stack(
+            &jac_mul(&self.kin[0].jacobian, &arm_part(x, 0, n1), n1),
+            &jac_mul(&self.kin[1].jacobian, &arm_part(x, n1, n2), n2),
+        )
+    }
+
+    /// `J^T y` for a stacked 12-vector of wrenches: a stacked joint vector.
+    #[inline]
+    pub fn j_t(&self, y: &Vec12) -> ChainVec {
+        let [a, b] = halves(y);
+        let [n1, n2] = self.n;
+        stack_arms(
+            &jac_t_mul(&self.kin[0].jacobian, &a, n1),
+            n1,
+            &jac_t_mul(&self.kin[1].jacobian, &b, n2),
+            n2,
+        )
+    }
+
+    /// Position of tool i [m].
+    pub fn p(&self, i: usize) -> Vec3 {
+        self.kin[i].tool.pos
+    }
+}
+
+/// Positions stage: forward kinematics, object pose, virtual sticks and drift.
+pub fn update_positions(model: &ChainModel, q: &ChainVec, data: &mut ChainData) {
+    data.n = model.n();
+    forward_kinematics(&model.arms[0], &model.part(q, 0), &mut data.kin[0]);
+    forward_kinematics(&model.arms[1], &model.part(q, 1), &mut data.kin[1]);
+    data.object = data.kin[0].tool.compose(&model.grasps_inv[0]);
+    let p_o = data.object.pos;
+    data.grasp = Grasp::new(data.kin[0].tool.pos - p_o, data.kin[1].tool.pos - p_o);
+    let target = data.object.compose(&model.grasps[1]);
+    let rot_err = positive_scalar(data.kin[1].tool.quat() * target.quat().conjugate());
+    data.drift = vec6(
+        &(data.kin[1].tool.pos - target.pos),
+        &rotation_vector(&rot_err),
+    );
+}
+
+/// Velocities and dynamics stage (after [`update_positions`]): twists, `M`, `C qd + g`,
+/// `g`, `Jdot qd`.
+pub fn update_dynamics(model: &ChainModel, qd: &ChainVec, data: &mut ChainData) {
+    let ones = JVec::repeat(1.0);
+    for i in 0..2 {
+        let arm = &model.arms[i];
+        let kin = &data.kin[i];
+        let qd_i = model.part(qd, i);
+        data.v_ee[i] = jac_mul(&kin.jacobian, &qd_i, arm.n);
+        mass_matrix_into(arm, kin, &mut data.mass[i]);
+        let (bias, jdot_qd) = rnea(arm, kin, &qd_i, &JVec::zeros(), &model.gravity);
+        data.bias[i] = bias;
+        data.jdot_qd[i] = jdot_qd;
+        data.gravity_torque[i] = gravity_torque(arm, kin, &model.gravity, &ones);
+    }
+    data.v_o = data.grasp.g_inv_t(0, &data.v_ee[0]);
+    data.drift_rate = data.v_ee[1] - data.grasp.g_t(1, &data.v_o);
+}
+
+/// The solved closed-chain accelerations and contact wrenches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChainAccel {
+    /// Joint accelerations [rad/s^2, m/s^2], stacked.
+    pub qdd: ChainVec,
+    /// Object acceleration [p_o_ddot; omega_o_dot] at the object point.
+    pub vo_dot: Vec6,
+    /// Contact wrenches h_i that arm i applies on the object, at tool origin i [N, N m].
+    pub h: Vec12,
+}
+
+/// Why the KKT system could not be factorised.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SingularChain {
+    /// Arm `arm`'s joint-space mass matrix is not positive definite: joint `joint` moves
+    /// no mass or inertia (a massless distal body, or a degenerate one).
+    MassMatrix { arm: usize, joint: usize },
+    /// The Schur complement `J M^-1 J^T + W^T M_o^-1 W` is singular: both arms lost rank
+    /// in a common direction, so the contact wrenches are not determined.
+    Constraint,
+}
+
+/// The factorised KKT system at one state; solving it for several torques is cheap.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ChainFactor {
+    chol_m: [Cholesky<MAX_JOINTS>; 2],
+    /// `M_i^-1 J_i^T` (n_i x 6).
+    minv_jt: [JacT; 2],
+    chol_a: Cholesky<12>,
+    /// `-W^T M_o^-1 (g_o + C_o v_o) ... ` part of the right-hand side independent of tau.
+    rhs_const: Vec12,
+    /// `M_o^-1 b_o` with `b_o = -(g_o + C_o v_o)`.
+    mo_inv_bo: Vec6,
+    mo_inv_lin: f64,
+    mo_inv_ang: Mat3,
+    /// `F qd + C qd + g` per arm.
+    passive: [JVec; 2],
+}
+
+/// KKT stage (after [`update_dynamics`]): factorises the KKT system into `data.kkt`.
+pub fn update_kkt(
+    model: &ChainModel,
+    qd: &ChainVec,
+    data: &mut ChainData,
+) -> Result<(), SingularChain> {
+    let ChainData {
+        kin,
+        object,
+        grasp,
+        drift,
+        v_o,
+        drift_rate,
+        mass,
+        bias,
+        jdot_qd,
+        kkt,
+        ..
+    } = data;
+    let stages = Stages {
+        kin,
+        object,
+        grasp,
+        drift,
+        v_o,
+        drift_rate,
+        mass,
+        bias,
+        jdot_qd,
+    };
+    kkt.update(model, qd, &stages)
+}
+
+/// The stage outputs the KKT factorisation reads.
+struct Stages<'a> {
+    kin: &'a [ArmKinematics; 2],
+    object: &'a Frame,
+    grasp: &'a Grasp,
+    drift: &'a Vec6,
+    v_o: &'a Vec6,
+    drift_rate: &'a Vec6,
+    mass: &'a [JMat; 2],
+    bias: &'a [JVec; 2],
+    jdot_qd: &'a [Vec6; 2],
+}
+
+impl ChainFactor {
+    /// Factorises the KKT system at the state in `data` (positions and dynamics stages
+    /// done). The simulation uses [`update_kkt`], which factorises in place.
+    pub fn new(model: &ChainModel, qd: &ChainVec, data: &ChainData) -> Result<Self, SingularChain> {
+        let mut f = Self::default();
+        f.update(
+            model,
+            qd,
+            &Stages {
+                kin: &data.kin,
+                object: &data.object,
+                grasp: &data.grasp,
+                drift: &data.drift,
+                v_o: &data.v_o,
+                drift_rate: &data.drift_rate,
+                mass: &data.mass,
+                bias: &data.bias,
+                jdot_qd: &data.jdot_qd,
+            },
+        )?;
+        Ok(f)
+    }
+
+    fn update(
+        &mut self,
+        model: &ChainModel,
+        qd: &ChainVec,
+        data: &Stages,
+    ) -> Result<(), SingularChain> {
+        let n = model.n();
+        for i in 0..2 {
+            self.chol_m[i].factor_n(&data.mass[i], n[i]).map_err(|e| {
+                SingularChain::MassMatrix {
+                    arm: i,
+                    joint: e.index,
+                }
+            })?;
+            // M^-1 J^T, column by column (a column of J^T is a row of J).
+            let jac = &data.kin[i].jacobian;
+            let mut cols = [[0.0; MAX_JOINTS]; 6];
+            for (c, col) in cols.iter_mut().enumerate() {
+                for r in 0..n[i] {
+                    col[r] = jac[(c, r)];
+                }
+            }
+            self.chol_m[i].solve_columns(&mut cols);
+            for (c, col) in cols.iter().enumerate() {
+                for r in 0..n[i] {
+                    self.minv_jt[i][(r, c)] = col[r];
+                }
+            }
+        }
+        let obj = &model.object;
+        let r_o = data.object.rot;
+        let mo_inv_lin = 1.0 / obj.mass;
+        let mo_inv_ang = r_o * obj.inertia_inv * r_o.transpose();
+        let inertia_w = r_o * obj.inertia * r_o.transpose();
+        // A = blockdiag(J_i M_i^-1 J_i^T) + W^T M_o^-1 W, with the object block written out:
+        // G_i^T M_o^-1 G_j = [[a I - S_i B S_j, -S_i B], [B S_j, B]], M_o^-1 = diag(a I, B).
+        let mut a = Mat12::zeros();
+        let s = [skew(&data.grasp.r[0]), skew(&data.grasp.r[1])];
+        let b_s = [mo_inv_ang * s[0], mo_inv_ang * s[1]];
+        for i in 0..2 {
+            let s_b = s[i] * mo_inv_ang;
+            for j in 0..2 {
+                let (r, c) = (6 * i, 6 * j);
+                let top_left = Mat3::from_diagonal_element(mo_inv_lin) - s[i] * b_s[j];
+                a.fixed_view_mut::<3, 3>(r, c).copy_from(&top_left);
+                a.fixed_view_mut::<3, 3>(r, c + 3).copy_from(&(-s_b));
+                a.fixed_view_mut::<3, 3>(r + 3, c).copy_from(&b_s[j]);
+                a.fixed_view_mut::<3, 3>(r + 3, c + 3)
+                    .copy_from(&mo_inv_ang);
+            }
+        }
+        for i in 0..2 {
+            let block = jac_mul_mat(&data.kin[i].jacobian, &self.minv_jt[i], n[i]);
+            let mut view = a.fixed_view_mut::<6, 6>(6 * i, 6 * i);
+            view += block;
+        }
+        self.chol_a
+            .factor_n(&a, 12)
+            .map_err(|_| SingularChain::Constraint)?;
+        // Object side: b_o = -(g_o + C_o v_o), g_o = [-m g; 0], C_o v_o = [0; w x (I w)].
+        let omega = ang(data.v_o);
+        let b_o = -vec6(
+            &(-obj.mass * model.gravity),
+            &omega.cross(&(inertia_w * omega)),
+        );
+        let mo_inv_bo = vec6(&(lin(&b_o) * mo_inv_lin), &(mo_inv_ang * ang(&b_o)));
+        // Constraint side: gamma_i = -Jdot_i qd_i + [w x (w x r_i); 0] - stabilisation.
+        let mut gamma = Vec12::zeros();
+        for i in 0..2 {
+            let r = data.grasp.r[i];
+            let centripetal = vec6(&omega.cross(&omega.cross(&r)), &Vec3::zeros());
+            gamma
+                .fixed_rows_mut::<6>(6 * i)
+                .copy_from(&(centripetal - data.jdot_qd[i]));
+        }
+        let rate = model.stabilization.baumgarte_rate;
+        if rate > 0.0 {
+            let stab = data.drift_rate * (2.0 * rate) + data.drift * (rate * rate);
+            let mut g2 = gamma.fixed_rows_mut::<6>(6);
+            g2 -= stab;
+        }
+        self.rhs_const = -data.grasp.w_t(&mo_inv_bo) - gamma;
+        for i in 0..2 {
+            let f = model.arms[i].friction.component_mul(&model.part(qd, i));
+            self.passive[i] = data.bias[i] + f;
+        }
+        self.mo_inv_bo = mo_inv_bo;
+        self.mo_inv_lin = mo_inv_lin;
+        self.mo_inv_ang = mo_inv_ang;
+        Ok(())
+    }
+
+    /// Solves for accelerations and contact wrenches under joint torques `tau`.
+    pub fn solve(&self, data: &ChainData, tau: &ChainVec) -> ChainAccel {
+        let [n1, n2] = data.n;
+        let taus = [arm_part(tau, 0, n1), arm_part(tau, n1, n2)];
+        let y = [
+            self.chol_m[0].solve(&(taus[0] - self.passive[0])),
+            self.chol_m[1].solve(&(taus[1] - self.passive[1])),
+        ];
+        let mut rhs = self.rhs_const;
+        for i in 0..2 {
+            let mut r = rhs.fixed_rows_mut::<6>(6 * i);
+            r += jac_mul(&data.kin[i].jacobian, &y[i], data.n[i]);
+        }
+        let h = self.chol_a.solve(&rhs);
+        let hs = halves(&h);
+        let qdd = stack_arms(
+            &(y[0] - jact_mul(&self.minv_jt[0], &hs[0], n1)),
+            n1,
+            &(y[1] - jact_mul(&self.minv_jt[1], &hs[1], n2)),
+            n2,
+        );
+        let wh = data.grasp.w(&h);
+        let vo_dot =
+            self.mo_inv_bo + vec6(&(lin(&wh) * self.mo_inv_lin), &(self.mo_inv_ang * ang(&wh)));
+        ChainAccel { qdd, vo_dot, h }
+    }
+}
+
+/// The constraint Jacobian `J_c = [-G_2^T G_1^-T J_1, J_2]` with `c' = J_c qd` (6 x
+/// (n_1 + n_2) used).
+pub fn constraint_jacobian(data: &ChainData) -> SMatrix6xChain {
+    let mut jc = SMatrix6xChain::zeros();
+    let [n1, n2] = data.n;
+    for k in 0..n1 {
+        let col1 = data.kin[0].jacobian.column(k).into_owned();
+        let v_o = data.grasp.g_inv_t(0, &col1);
+        jc.set_column(k, &(-data.grasp.g_t(1, &v_o)));
+    }
+    for k in 0..n2 {
+        jc.set_column(n1 + k, &data.kin[1].jacobian.column(k).into_owned());
+    }
+    jc
+}
+
+/// A 6 x (n_1 + n_2) matrix (constraint Jacobian).
+pub type SMatrix6xChain = nalgebra::SMatrix<f64, 6, MAX_CHAIN_DOFS>;
+type ChainMat = nalgebra::SMatrix<f64, MAX_CHAIN_DOFS, MAX_CHAIN_DOFS>;
+
+/// `a b` over the first `inner` columns of `a` (nalgebra's gemm summation order).
+fn mul_n<const R: usize, const K: usize, const C: usize>(
+    a: &nalgebra::SMatrix<f64, R, K>,
+    b: &nalgebra::SMatrix<f64, K, C>,
+    rows: usize,
+    inner: usize,
+    cols: usize,
+) -> nalgebra::SMatrix<f64, R, C> {
+    let mut out = nalgebra::SMatrix::<f64, R, C>::zeros();
+    for c in 0..cols {
+        for r in 0..rows {
+            let mut s = a[(r, 0)] * b[(0, c)];
+            for k in 1..inner {
+                s += a[(r, k)] * b[(k, c)];
+            }
+            out[(r, c)] = s;
+        }
+    }
+    out
+}
+
+/// Projects `q` and then `qd` onto the constraint manifold (mass-weighted least change):
+/// `dq = -M^-1 J_c^T (J_c M^-1 J_c^T)^-1 c`, iterated; `dqd` likewise with `J_c qd`.
+/// Leaves `data` at the projected positions (dynamics stage not updated).
+pub fn project(model: &ChainModel, q: &mut ChainVec, qd: &mut ChainVec, data: &mut ChainData) {
+    /// Newton iterations are stopped once the drift is below this (m / rad).
+    const PROJECTION_TOLERANCE: f64 = 1e-14;
+    let nt = model.dofs();
+    let correct = |data: &ChainData, c: &Vec6| -> Option<ChainVec> {
+        let jc = constraint_jacobian(data);
+        let mut minv = ChainMat::zeros();
+        for i in 0..2 {
+            let n = model.arms[i].n;
+            let m = mass_matrix(&model.arms[i], &data.kin[i]);
+            let inv = Cholesky::new_n(&m, n).ok()?.solve_matrix(&JMat::identity());
+            let o = model.offset(i);
+            for r in 0..n {
+                for k in 0..n {
+                    minv[(o + r, o + k)] = inv[(r, k)];
+                }
+            }
+        }
+        let jct = jc.transpose();
+        let s = mul_n(&mul_n(&jc, &minv, 6, nt, nt), &jct, 6, nt, 6);
+        let lambda = Cholesky::new(&s)?.solve(c);
+        let minv_jct = mul_n(&minv, &jct, nt, nt, 6);
+        let mut out = ChainVec::zeros();
+        for r in 0..nt {
+            let mut v = minv_jct[(r, 0)] * lambda[0];
+            for k in 1..6 {
+                v += minv_jct[(r, k)] * lambda[k];
+            }
+            out[r] = -v;
+        }
+        Some(out)
+    };
+    update_positions(model, q, data);
+    for _ in 0..4 {
+        if data.drift.norm() < PROJECTION_TOLERANCE {
+            break;
+        }
+        let Some(dq) = correct(data, &data.drift) else {
+            return;
+        };
+        *q += dq;
+        update_positions(model, q, data);
+    }
+    let jc = constraint_jacobian(data);
+    let mut c_rate = Vec6::zeros();
+    for r in 0..6 {
+        let mut v = jc[(r, 0)] * qd[0];
+        for k in 1..nt {
+            v += jc[(r, k)] * qd[k];
+        }
+        c_rate[r] = v;
+    }
+    if let Some(dqd) = correct(data, &c_rate) {
+        *qd += dqd;
+    }
+}

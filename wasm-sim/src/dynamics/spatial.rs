@@ -1,0 +1,428 @@
+//! Fixed-size types and the small amount of rotation algebra the scheme needs.
+//!
+//! Quaternions are `nalgebra::Quaternion` (Hamilton product, `R(Q1*Q2) = R(Q1) R(Q2)`),
+//! used as *signed* quantities: the sign is part of the controller state (SPEC §6), so
+//! they are deliberately not wrapped in `UnitQuaternion`, whose constructors pick a sign.
+//!
+//! # Joint space: fixed capacity, run-time size
+//! An arm has n joints, known only when its model is built (a URDF chain). Every
+//! joint-space buffer has the fixed capacity [`MAX_JOINTS`] per arm and uses its first n
+//! entries; the rest stay zero. So the hot path never allocates, and one compiled path
+//! serves every arm. Stacked chain vectors ([`ChainVec`]) hold arm 1's n_1 entries, then
+//! arm 2's n_2, like the paper's `q = [q_1; q_2]`.
+//!
+//! The small dense products below are written out with the summation order of nalgebra's
+//! fixed-size kernels (`y_i = ((a_i0 x_0 + a_i1 x_1) + ...)`, products in the order
+//! nalgebra forms them), so that a 6-joint arm gives the same bits as the 6x6 code it
+//! replaced (see `tests/tests/dh_regression.rs`).
+
+use nalgebra::{Matrix3, Quaternion, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
+
+pub type Vec3 = Vector3<f64>;
+pub type Mat3 = Matrix3<f64>;
+pub type Vec6 = SVector<f64, 6>;
+pub type Mat6 = SMatrix<f64, 6, 6>;
+pub type Vec12 = SVector<f64, 12>;
+pub type Mat12 = SMatrix<f64, 12, 12>;
+pub type Mat6x12 = SMatrix<f64, 6, 12>;
+pub type Mat12x6 = SMatrix<f64, 12, 6>;
+pub type Quat = Quaternion<f64>;
+
+/// Most joints of one arm: the capacity of every joint-space buffer. 10 covers 6- and
+/// 7-joint arms on a linear axis, a torso lift or a 3-joint torso (a humanoid's torso and
+/// arm); larger would only cost memory and cache. An arm with more joints is refused with
+/// a clear error when its model is built.
+pub const MAX_JOINTS: usize = 10;
+/// Capacity of a stacked joint-space vector of both arms.
+pub const MAX_CHAIN_DOFS: usize = 2 * MAX_JOINTS;
+
+/// A joint-space vector of one arm (first n entries used).
+pub type JVec = SVector<f64, MAX_JOINTS>;
+/// A joint-space matrix of one arm (top-left n x n block used).
+pub type JMat = SMatrix<f64, MAX_JOINTS, MAX_JOINTS>;
+/// A geometric Jacobian of one arm, 6 x n used: rows [linear; angular], world axes.
+pub type Jac = SMatrix<f64, 6, MAX_JOINTS>;
+/// n x 6 used, e.g. `M^-1 J^T`.
+pub type JacT = SMatrix<f64, MAX_JOINTS, 6>;
+/// Stacked joint-space vector of both arms: `[q_1 (n_1); q_2 (n_2)]`, then zeros.
+pub type ChainVec = SVector<f64, MAX_CHAIN_DOFS>;
+
+/// Evaluates `$body` with the const `$N` set to `$n` for the common arm sizes (6 and 7
+/// joints) and to 0 otherwise. A kernel generic over `const N` that reads its size as
+/// `let n = if N == 0 { n } else { N };` is then compiled once per common size with its
+/// loops unrolled like fixed-size code, and once for every other size: one implementation
+/// of each kernel, specialised by the compiler.
+macro_rules! with_n {
+    ($n:expr, $N:ident => $body:expr) => {
+        match $n {
+            6 => {
+                const $N: usize = 6;
+                $body
+            }
+            7 => {
+                const $N: usize = 7;
+                $body
+            }
+            _ => {
+                const $N: usize = 0;
+                $body
+            }
+        }
+    };
+}
+pub(crate) use with_n;
+
+/// The size a kernel specialised by [`with_n`] runs with.
+#[inline(always)]
+pub(crate) const fn size<const N: usize>(n: usize) -> usize {
+    if N == 0 { n } else { N }
+}
+
+/// `J x` for the first `n` joints (6 task-space rows).
+#[inline]
+pub fn jac_mul(j: &Jac, x: &JVec, n: usize) -> Vec6 {
+    with_n!(n, N => jac_mul_k::<N>(j, x, n))
+}
+
+#[inline(always)]
+fn jac_mul_k<const N: usize>(j: &Jac, x: &JVec, n: usize) -> Vec6 {
+    let n = size::<N>(n);
+    // Column form (vectorises over the rows); each entry sums in order of k.
+    let mut y: Vec6 = j.fixed_view::<6, 1>(0, 0) * x[0];
+    for k in 1..n {
+        y += j.fixed_view::<6, 1>(0, k) * x[k];
+    }
+    y
+}
+
+/// `J^T y` (n joint rows; the rest zero).
+#[inline]
+pub fn jac_t_mul(j: &Jac, y: &Vec6, n: usize) -> JVec {
+    with_n!(n, N => jac_t_mul_k::<N>(j, y, n))
+}
+
+#[inline(always)]
+fn jac_t_mul_k<const N: usize>(j: &Jac, y: &Vec6, n: usize) -> JVec {
+    let n = size::<N>(n);
+    let mut out = JVec::zeros();
+    for c in 0..n {
+        let mut s = j[(0, c)] * y[0];
+        for k in 1..6 {
+            s += j[(k, c)] * y[k];
+        }
+        out[c] = s;
+    }
+    out
+}
+
+/// `J B` for an n x 6 `B`: a 6 x 6 matrix.
+#[inline]
+pub fn jac_mul_mat(j: &Jac, b: &JacT, n: usize) -> Mat6 {
+    with_n!(n, N => jac_mul_mat_k::<N>(j, b, n))
+}
+
+#[inline(always)]
+fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6 {
+    let n = size::<N>(n);
+    let mut out = Mat6::zeros();
+    for c in 0..6 {
+        let mut col: Vec6 = j.fixed_view::<6, 1>(0, 0) * b[(0, c)];
+        for k in 1..n {
+            col += j.fixed_view::<6, 1>(0, k) * b[(k, c)];
+        }
+        out.set_column(c, &col);
+    }
+    out
+}
+
+/// `B y` for an n x 6 `B` and a 6-vector: an n-vector.
+#[inline]
+pub fn jact_mul(b: &JacT, y: &Vec6, n: usize) -> JVec {
+    with_n!(n, N => jact_mul_k::<N>(b, y, n))
+}
+
+#[inline(always)]
+fn jact_mul_k<const N: usize>(b: &JacT, y: &Vec6, n: usize) -> JVec {
+    let n = size::<N>(n);
+    let mut out = JVec::zeros();
+    for r in 0..n {
+        out[r] = b[(r, 0)] * y[0];
+    }
+    for k in 1..6 {
+        for r in 0..n {
+            out[r] += b[(r, k)] * y[k];
+        }
+    }
+    out
+}
+
+/// `M x` for the top-left n x n block.
+#[inline]
+pub fn jmat_mul(m: &JMat, x: &JVec, n: usize) -> JVec {
+    with_n!(n, N => jmat_mul_k::<N>(m, x, n))
+}
+
+#[inline(always)]
+fn jmat_mul_k<const N: usize>(m: &JMat, x: &JVec, n: usize) -> JVec {
+    let n = size::<N>(n);
+    let mut out = JVec::zeros();
+    for r in 0..n {
+        out[r] = m[(r, 0)] * x[0];
+    }
+    for k in 1..n {
+        for r in 0..n {
+            out[r] += m[(r, k)] * x[k];
+        }
+    }
+    out
+}
+
+/// `a . b` over the first `n` entries (nalgebra's summation order).
+#[inline]
+pub fn dot_n<const C: usize>(a: &SVector<f64, C>, b: &SVector<f64, C>, n: usize) -> f64 {
+    a.rows(0, n).dot(&b.rows(0, n))
+}
+
+/// Arm `i`'s part of a stacked chain vector (`offset` = n_1 for arm 2, 0 for arm 1).
+#[inline]
+pub fn arm_part(v: &ChainVec, offset: usize, n: usize) -> JVec {
+    let mut out = JVec::zeros();
+    out.rows_mut(0, n).copy_from(&v.rows(offset, n));
+    out
+}
+
+/// Stacks two arms' vectors: `[a (n_1); b (n_2)]`.
+#[inline]
+pub fn stack_arms(a: &JVec, n1: usize, b: &JVec, n2: usize) -> ChainVec {
+    let mut v = ChainVec::zeros();
+    v.rows_mut(0, n1).copy_from(&a.rows(0, n1));
+    v.rows_mut(n1, n2).copy_from(&b.rows(0, n2));
+    v
+}
+
+/// A stacked vector from two slices (arm 1, then arm 2); `None` if they do not fit.
+pub fn chain_vec(a: &[f64], b: &[f64]) -> Option<ChainVec> {
+    if a.len() > MAX_JOINTS || b.len() > MAX_JOINTS {
+        return None;
+    }
+    let mut v = ChainVec::zeros();
+    v.as_mut_slice()[..a.len()].copy_from_slice(a);
+    v.as_mut_slice()[a.len()..a.len() + b.len()].copy_from_slice(b);
+    Some(v)
+}
+
+/// A joint vector from a slice of at most [`MAX_JOINTS`] values (the rest zero).
+pub fn jvec(a: &[f64]) -> JVec {
+    let mut v = JVec::zeros();
+    for (k, x) in a.iter().take(MAX_JOINTS).enumerate() {
+        v[k] = *x;
+    }
+    v
+}
+
+/// A rigid transform `X_A_B`: pose of frame B in frame A (rotation matrix and origin).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame {
+    pub rot: Mat3,
+    pub pos: Vec3,
+}
+
+impl Frame {
+    pub const IDENTITY: Frame = Frame {
+        rot: Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        pos: Vector3::new(0.0, 0.0, 0.0),
+    };
+
+    pub fn new(rot: Mat3, pos: Vec3) -> Self {
+        Self { rot, pos }
+    }
+
+    /// From a (unit) quaternion and a position.
+    pub fn from_quat(q: &Quat, pos: Vec3) -> Self {
+        Self {
+            rot: quat_to_matrix(q),
+            pos,
+        }
+    }
+
+    /// `X_A_C = X_A_B * X_B_C`.
+    #[inline]
+    pub fn compose(&self, other: &Frame) -> Frame {
+        Frame {
+            rot: self.rot * other.rot,
+            pos: self.pos + self.rot * other.pos,
+        }
+    }
+
+    #[inline]
+    pub fn inverse(&self) -> Frame {
+        let rt = self.rot.transpose();
+        Frame {
+            rot: rt,
+            pos: -(rt * self.pos),
+        }
+    }
+
+    #[inline]
+    pub fn transform_point(&self, p: &Vec3) -> Vec3 {
+        self.pos + self.rot * p
+    }
+
+    /// The orientation as a unit quaternion (sign: nalgebra's choice; callers that need a
+    /// particular sign flip it themselves).
+    pub fn quat(&self) -> Quat {
+        matrix_to_quat(&self.rot)
+    }
+}
+
+/// Rotation matrix of a unit quaternion.
+#[inline]
+pub fn quat_to_matrix(q: &Quat) -> Mat3 {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    let (xx, yy, zz) = (x * x, y * y, z * z);
+    let (xy, xz, yz) = (x * y, x * z, y * z);
+    let (wx, wy, wz) = (w * x, w * y, w * z);
+    Matrix3::new(
+        1.0 - 2.0 * (yy + zz),
+        2.0 * (xy - wz),
+        2.0 * (xz + wy),
+        2.0 * (xy + wz),
+        1.0 - 2.0 * (xx + zz),
+        2.0 * (yz - wx),
+        2.0 * (xz - wy),
+        2.0 * (yz + wx),
+        1.0 - 2.0 * (xx + yy),
+    )
+}
+
+/// Rotation about a unit `axis` by `angle` (Rodrigues).
+pub fn axis_angle_matrix(axis: &Vec3, angle: f64) -> Mat3 {
+    let (s, c) = angle.sin_cos();
+    let k = skew(axis);
+    Mat3::identity() + k * s + k * k * (1.0 - c)
+}
+
+/// `R = Rz(yaw) Ry(pitch) Rx(roll)`: the URDF `rpy` convention.
+pub fn rpy_matrix(roll: f64, pitch: f64, yaw: f64) -> Mat3 {
+    let (sr, cr) = roll.sin_cos();
+    let (sp, cp) = pitch.sin_cos();
+    let (sy, cy) = yaw.sin_cos();
+    let rz = Mat3::new(cy, -sy, 0.0, sy, cy, 0.0, 0.0, 0.0, 1.0);
+    let ry = Mat3::new(cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp);
+    let rx = Mat3::new(1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr);
+    rz * ry * rx
+}
+
+/// A rotation taking the z axis to the unit vector `a` (any one of them; the smallest
+/// rotation, or a half turn about x when `a = -z`).
+pub fn rotation_z_to(a: &Vec3) -> Mat3 {
+    let z = Vec3::z();
+    let c = z.dot(a);
+    if c > 1.0 - 1e-15 {
+        return Mat3::identity();
+    }
+    if c < -1.0 + 1e-15 {
+        return Mat3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+    }
+    let axis = z.cross(a).normalize();
+    axis_angle_matrix(&axis, c.clamp(-1.0, 1.0).acos())
+}
+
+/// Unit quaternion of a rotation matrix (numerically robust branch selection).
+#[inline]
+pub fn matrix_to_quat(r: &Mat3) -> Quat {
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r)).into_inner()
+}
+
+/// Rotation angle of a unit quaternion, in [0, pi], independent of its sign.
+#[inline]
+pub fn quat_angle(q: &Quat) -> f64 {
+    2.0 * q.imag().norm().atan2(q.w.abs())
+}
+
+/// `q` or `-q`, whichever has a non-negative scalar part.
+#[inline]
+pub fn positive_scalar(q: Quat) -> Quat {
+    if q.w < 0.0 { -q } else { q }
+}
+
+/// `q` flipped, if needed, into the hemisphere of `reference` (`q . reference >= 0`).
+#[inline]
+pub fn same_hemisphere(q: Quat, reference: &Quat) -> Quat {
+    if q.dot(reference) < 0.0 { -q } else { q }
+}
+
+/// The principal square root `Q_x` with `Q_x * Q_x = q` and `eta_x >= 0`
+/// (Property A.1). Returns `None` for `q = {-1, 0}` (rotation by pi with `eta = -1`
+/// after normalisation, or any `eta <= -1 + tol`), where no unique root exists.
+pub fn quat_sqrt(q: &Quat, tol: f64) -> Option<Quat> {
+    let eta = q.w;
+    if eta + 1.0 <= tol {
+        return None;
+    }
+    let eta_x = ((1.0 + eta) / 2.0).sqrt();
+    Some(Quat::from_parts(eta_x, q.imag() / (2.0 * eta_x)))
+}
+
+/// Skew-symmetric matrix S(v) with S(v) w = v x w.
+#[inline]
+pub fn skew(v: &Vec3) -> Mat3 {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// Rotation vector (axis times angle, [rad]) of a unit quaternion, taken with eta >= 0.
+pub fn rotation_vector(q: &Quat) -> Vec3 {
+    let q = positive_scalar(*q);
+    let s = q.imag().norm();
+    if s < 1e-300 {
+        return Vec3::zeros();
+    }
+    q.imag() * (2.0 * s.atan2(q.w) / s)
+}
+
+/// Converts a wire quaternion, normalising it (validation has bounded its norm).
+pub fn quat_from_wire(q: &coopsim_api::Quat) -> Quat {
+    Quat::new(q.w, q.x, q.y, q.z).normalize()
+}
+
+pub fn vec3(a: &[f64; 3]) -> Vec3 {
+    Vec3::new(a[0], a[1], a[2])
+}
+
+pub fn frame_from_wire(p: &coopsim_api::Pose) -> Frame {
+    Frame::from_quat(&quat_from_wire(&p.orientation), vec3(&p.position))
+}
+
+/// Splits a stacked 12-vector into its two 6-vector halves.
+#[inline]
+pub fn halves(v: &Vec12) -> [Vec6; 2] {
+    [
+        v.fixed_rows::<6>(0).into_owned(),
+        v.fixed_rows::<6>(6).into_owned(),
+    ]
+}
+
+/// Stacks two 6-vectors.
+#[inline]
+pub fn stack(a: &Vec6, b: &Vec6) -> Vec12 {
+    let mut v = Vec12::zeros();
+    v.fixed_rows_mut::<6>(0).copy_from(a);
+    v.fixed_rows_mut::<6>(6).copy_from(b);
+    v
+}
+
+/// `[a; b]` of two 3-vectors.
+#[inline]
+pub fn vec6(a: &Vec3, b: &Vec3) -> Vec6 {
+    Vec6::new(a.x, a.y, a.z, b.x, b.y, b.z)
+}
+
+#[inline]
+pub fn lin(v: &Vec6) -> Vec3 {
+    Vec3::new(v[0], v[1], v[2])
+}
+
+#[inline]
+pub fn ang(v: &Vec6) -> Vec3 {
+    Vec3::new(v[3], v[4], v[5])
+}

@@ -1,0 +1,90 @@
+//! Built-in robots: the PUMA 560 (DH, Corke's parameters) and two URDF arms shipped
+//! verbatim with their licenses (`robots/`): the Franka Emika Panda and the Universal
+//! Robots UR5, from example-robot-data 6.0.0.
+
+use coopsim_api::RobotSpec;
+
+/// The built-in PUMA 560 (roboticstoolbox-python 1.5, `robots/puma560.json`).
+pub const PUMA560_JSON: &str = include_str!("robots/puma560.json");
+/// Franka Emika Panda, `panda_description/urdf/panda.urdf` (Apache-2.0, `robots/panda.LICENSE`).
+pub const PANDA_URDF: &str = include_str!("robots/panda.urdf");
+/// Universal Robots UR5, `ur_description/urdf/ur5_robot.urdf` (BSD, `robots/ur5.LICENSE`).
+pub const UR5_URDF: &str = include_str!("robots/ur5_robot.urdf");
+/// The license texts that ship with the URDF files.
+pub const PANDA_LICENSE: &str = include_str!("robots/panda.LICENSE");
+pub const UR5_LICENSE: &str = include_str!("robots/ur5.LICENSE");
+
+/// The built-in PUMA 560 description.
+pub fn puma560_spec() -> RobotSpec {
+    // The embedded file is part of the build and parsed by every test.
+    serde_json::from_str(PUMA560_JSON).expect("embedded puma560.json is valid")
+}
+
+/// A built-in URDF robot with its default chain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BuiltinUrdf {
+    pub name: &'static str,
+    pub urdf: &'static str,
+    pub license: &'static str,
+    pub base_link: &'static str,
+    pub tip_link: &'static str,
+    pub locked_joints: &'static [(&'static str, f64)],
+    /// A configuration away from singularities and joint limits: the default start of the
+    /// inverse kinematics.
+    pub ready: &'static [f64],
+}
+
+/// Panda: `panda_link0` -> `panda_hand`, 7 joints, the fingers locked 3 cm open; `ready`
+/// is Franka's "ready" pose.
+pub const PANDA: BuiltinUrdf = BuiltinUrdf {
+    name: "panda",
+    urdf: PANDA_URDF,
+    license: PANDA_LICENSE,
+    base_link: "panda_link0",
+    tip_link: "panda_hand",
+    locked_joints: &[("panda_finger_joint1", 0.03), ("panda_finger_joint2", 0.03)],
+    ready: &[
+        0.0,
+        -std::f64::consts::FRAC_PI_4,
+        0.0,
+        -3.0 * std::f64::consts::FRAC_PI_4,
+        0.0,
+        std::f64::consts::FRAC_PI_2,
+        std::f64::consts::FRAC_PI_4,
+    ],
+};
+
+/// UR5: `base_link` -> `tool0` (z axis = approach), 6 joints; `ready` has the elbow up and
+/// the tool pointing down.
+pub const UR5: BuiltinUrdf = BuiltinUrdf {
+    name: "ur5",
+    urdf: UR5_URDF,
+    license: UR5_LICENSE,
+    base_link: "base_link",
+    tip_link: "tool0",
+    locked_joints: &[],
+    ready: &[
+        0.0,
+        -std::f64::consts::FRAC_PI_2,
+        std::f64::consts::FRAC_PI_2,
+        -std::f64::consts::FRAC_PI_2,
+        -std::f64::consts::FRAC_PI_2,
+        0.0,
+    ],
+};
+
+/// The PUMA 560's default inverse-kinematics start (elbow up, wrist bent): roboticstoolbox's
+/// nominal `qn`.
+pub const PUMA560_READY: [f64; 6] = [
+    0.0,
+    std::f64::consts::FRAC_PI_4,
+    -std::f64::consts::PI,
+    0.0,
+    std::f64::consts::FRAC_PI_4,
+    0.0,
+];
+
+/// The built-in URDF robot of that name.
+pub fn urdf_robot(name: &str) -> Option<BuiltinUrdf> {
+    [PANDA, UR5].into_iter().find(|b| b.name == name)
+}

@@ -1,0 +1,10 @@
+//! Running a compiled scenario: one closed-loop evaluation and the integrators
+//! ([`closed_loop`]), the run with its recording ([`simulation`]), presets ([`presets`]),
+//! job requests and sweeps ([`sweep`]), and the deterministic noise source ([`rng`]).
+
+pub mod clock;
+pub mod closed_loop;
+pub mod presets;
+pub mod rng;
+pub mod simulation;
+pub mod sweep;

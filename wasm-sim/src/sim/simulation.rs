@@ -1,0 +1,418 @@
+//! The `Simulation` facade: a scenario compiled into models once
+//! ([`crate::model::compile`], validating everything and naming the offending field),
+//! then stepped and recorded, with progress reported to an [`Observer`] that can cancel.
+
+use crate::analysis::energy::{lyapunov, total_energy};
+use crate::control::laws::*;
+use crate::control::taskspace::*;
+use crate::dynamics::chain::*;
+use crate::dynamics::spatial::*;
+use crate::sim::closed_loop::*;
+use coopsim_api::{
+    ArmReport, Drift, EnergyReport, FinalState, ForceFeedbackMode, Integrator, Prediction,
+    RESULT_FORMAT, Sample, SimResult, Summary, ValidationErrors,
+};
+
+/// Steps between observer calls: about 0.4 ms of computation, so that a cancellation
+/// takes effect well within 100 ms.
+const OBSERVE_EVERY: u64 = 32;
+
+/// Receives progress; returning `false` cancels the run.
+pub trait Observer {
+    fn progress(&mut self, t: f64, duration: f64) -> bool;
+}
+
+/// An observer that never cancels.
+pub struct NoObserver;
+
+impl Observer for NoObserver {
+    fn progress(&mut self, _t: f64, _duration: f64) -> bool {
+        true
+    }
+}
+
+impl<F: FnMut(f64, f64) -> bool> Observer for F {
+    fn progress(&mut self, t: f64, duration: f64) -> bool {
+        self(t, duration)
+    }
+}
+
+/// A compiled scenario, ready to run (any number of times, from any thread).
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    pub model: ChainModel,
+    pub controller: Controller,
+    pub setpoints: CooperativeSetpoints,
+    pub x0: State,
+    pub dt: f64,
+    pub steps: u64,
+    pub record_every: u64,
+    pub integrator: Integrator,
+    pub name: Option<String>,
+    pub description: Option<String>,
+    /// The paper's prediction (or why it failed), computed at compile time.
+    pub prediction: Option<Result<Prediction, String>>,
+    /// Warnings found at compile time.
+    pub warnings: Vec<String>,
+    /// The arms as compiled (model, joints, initial configuration), for the result.
+    pub arms: [ArmReport; 2],
+}
+
+impl Simulation {
+    /// Simulated duration [s].
+    pub fn duration(&self) -> f64 {
+        self.steps as f64 * self.dt
+    }
+
+    /// Initial controller state (quaternion signs chosen by the branch).
+    pub fn initial_controller_state(&self, data: &mut ChainData) -> ControllerState {
+        update_positions(&self.model, &self.x0.q, data);
+        ControllerState::new(&self.controller, data)
+    }
+
+    /// Advances `x` by one step; `eval` is the evaluation at `x` (its k1).
+    pub fn step(
+        &self,
+        x: &State,
+        eval: &Evaluation,
+        cstate: &ControllerState,
+        t: f64,
+        data: &mut ChainData,
+    ) -> Result<State, SimError> {
+        let mut next = integrate_step(self.integrator, x, &eval.derivative, self.dt, |xs| {
+            evaluate(&self.model, &self.controller, cstate, xs, t, data).map(|e| e.derivative)
+        })?;
+        if self.model.stabilization.projection {
+            project(&self.model, &mut next.q, &mut next.qd, data);
+        }
+        Ok(next)
+    }
+
+    /// Evaluates at `x` and then makes the controller state follow it: the quaternion
+    /// sign references become the signed Q_i at `x` (the reference for all stages of the
+    /// step from `x`), and the sampled force loop measures.
+    pub fn evaluate_at(
+        &self,
+        x: &State,
+        cstate: &mut ControllerState,
+        t: f64,
+        data: &mut ChainData,
+    ) -> Result<Evaluation, SimError> {
+        let eval = evaluate(&self.model, &self.controller, cstate, x, t, data)?;
+        cstate.q_ref = eval.action.q;
+        Ok(eval)
+    }
+
+    /// Runs the whole scenario.
+    pub fn run(&self, observer: &mut dyn Observer) -> Result<SimResult, SimError> {
+        let clock = crate::sim::clock::Clock::start();
+        let mut data = ChainData::default();
+        let mut cstate = self.initial_controller_state(&mut data);
+        let mut x = self.x0;
+        let sampled = self
+            .controller
+            .force_feedback
+            .filter(|f| f.mode == ForceFeedbackMode::Sampled);
+        if let Some(ff) = &sampled {
+            // The sensor reads once before the loop closes (no feedback term yet).
+            let mut probe = self.clone();
+            probe.controller.force_feedback = None;
+            let e0 = evaluate(&probe.model, &probe.controller, &cstate, &x, 0.0, &mut data)?;
+            cstate.measure(ff, &e0.h_int, self.dt, true);
+        }
+        let duration = self.duration();
+        let mut series = Vec::with_capacity((self.steps / self.record_every + 2) as usize);
+        let mut max_drift = Drift::default();
+        let nt = self.model.dofs();
+        let mut max_tau = ChainVec::zeros();
+        let mut limits = JointLimitWatch::new(&self.model);
+        let mut saturated_steps = 0u64;
+        let mut max_v_increase = 0.0f64;
+        let mut last_v: Option<f64> = None;
+        let mut energy0 = None;
+        let mut lyap0 = 0.0;
+        let mut n = 0u64;
+        loop {
+            let t = n as f64 * self.dt;
+            let eval = self.evaluate_at(&x, &mut cstate, t, &mut data)?;
+            let drift = Drift {
+                position: lin(&data.drift).norm(),
+                orientation: ang(&data.drift).norm(),
+            };
+            max_drift.position = max_drift.position.max(drift.position);
+            max_drift.orientation = max_drift.orientation.max(drift.orientation);
+            for k in 0..nt {
+                max_tau[k] = max_tau[k].max(eval.tau[k].abs());
+            }
+            limits.check(&self.model, &x.q, t);
+            if eval.saturated {
+                saturated_steps += 1;
+            }
+            let last = n == self.steps;
+            if n.is_multiple_of(self.record_every) || last {
+                let sample = self.sample(t, &x, &eval, &data, drift)?;
+                if let Some(prev) = last_v {
+                    max_v_increase = max_v_increase.max(sample.lyapunov - prev);
+                } else {
+                    lyap0 = sample.lyapunov;
+                    energy0 = Some(self.total_energy(&x, &data));
+                }
+                last_v = Some(sample.lyapunov);
+                series.push(sample);
+            }
+            if last {
+                let final_state = self.final_state(t, &x, &eval, &data)?;
+                let energy = EnergyReport {
+                    initial_total: energy0.unwrap_or(0.0),
+                    final_total: self.total_energy(&x, &data),
+                    actuator_work: x.energy[0],
+                    damping_dissipated: x.energy[1],
+                    friction_dissipated: x.energy[2],
+                    lyapunov_initial: lyap0,
+                };
+                let mut warnings = self.warnings.clone();
+                warnings.extend(limits.warnings(&self.model));
+                if saturated_steps > 0 {
+                    warnings.push(format!(
+                        "joint torques were saturated at the torque limits during {saturated_steps} steps ({:.3} s)",
+                        saturated_steps as f64 * self.dt
+                    ));
+                } else if self.controller.saturation.is_none() {
+                    let over: Vec<String> = (0..nt)
+                        .filter_map(|k| {
+                            let (i, j) = self.joint_of(k);
+                            let lim = self.model.arms[i].torque_limits?[j];
+                            (max_tau[k] > lim).then(|| {
+                                format!(
+                                    "arm {} joint {}: {:.2} > {:.1}",
+                                    i + 1,
+                                    j + 1,
+                                    max_tau[k],
+                                    lim
+                                )
+                            })
+                        })
+                        .collect();
+                    if !over.is_empty() {
+                        warnings.push(format!(
+                            "max |tau| exceeds the reference torque limits [N m] ({}); set controller.torque_saturation to clamp",
+                            over.join("; ")
+                        ));
+                    }
+                }
+                observer.progress(duration, duration);
+                return Ok(SimResult {
+                    format: RESULT_FORMAT.to_string(),
+                    name: self.name.clone(),
+                    description: self.description.clone(),
+                    arms: self.arms.to_vec(),
+                    summary: Summary {
+                        final_state,
+                        prediction: self.prediction.clone().and_then(|p| p.ok()),
+                        max_lyapunov_increase: max_v_increase,
+                        max_constraint_drift: max_drift,
+                        max_abs_torque: max_tau.as_slice()[..nt].to_vec(),
+                        wall_time_s: clock.elapsed_s(),
+                        steps: self.steps,
+                        energy,
+                        saturated_steps,
+                    },
+                    series,
+                    warnings,
+                });
+            }
+            if n.is_multiple_of(OBSERVE_EVERY) && !observer.progress(t, duration) {
+                return Err(SimError::Cancelled { t });
+            }
+            let next = self.step(&x, &eval, &cstate, t, &mut data)?;
+            if let Some(ff) = &sampled {
+                cstate.measure(ff, &eval.h_int, self.dt, false);
+            }
+            if !next.q.iter().chain(next.qd.iter()).all(|v| v.is_finite()) {
+                let what = if next.q.iter().all(|v| v.is_finite()) {
+                    "the joint velocities became non-finite in the next step"
+                } else {
+                    "the joint positions became non-finite in the next step"
+                };
+                return Err(SimError::Diverged {
+                    t,
+                    what: what.into(),
+                });
+            }
+            x = next;
+            n += 1;
+        }
+    }
+
+    /// Kinetic plus gravitational potential energy (relative to z = 0) [J].
+    pub fn total_energy(&self, x: &State, data: &ChainData) -> f64 {
+        total_energy(&self.model, &x.qd, data)
+    }
+
+    /// Lyapunov function V (44), plus U_g - U_g-hat (63) under imperfect compensation [J].
+    pub fn lyapunov(&self, x: &State, eval: &Evaluation, data: &ChainData) -> f64 {
+        lyapunov(&self.model, &self.controller, &x.qd, &eval.action, data)
+    }
+
+    /// Arm and joint index of stacked entry `k`.
+    pub fn joint_of(&self, k: usize) -> (usize, usize) {
+        let n1 = self.model.arms[0].n;
+        if k < n1 { (0, k) } else { (1, k - n1) }
+    }
+
+    /// The first `n_1 + n_2` entries of a stacked vector.
+    fn wire(&self, v: &ChainVec) -> Vec<f64> {
+        v.as_slice()[..self.model.dofs()].to_vec()
+    }
+
+    fn cooperative_errors(
+        &self,
+        t: f64,
+        data: &ChainData,
+    ) -> Result<(Vec3, f64, Vec3, f64), SimError> {
+        let c = cooperative(
+            &data.p(0),
+            &data.kin[0].tool.quat(),
+            &data.p(1),
+            &data.kin[1].tool.quat(),
+        )
+        .map_err(|e| SimError::Diverged {
+            t,
+            what: e.to_string(),
+        })?;
+        let sp = &self.setpoints;
+        Ok((
+            sp.p_ad - c.p_a,
+            abs_ori_err_angle(&sp.q_ad, &c.q_a),
+            sp.p_rd - c.p_r,
+            rel_ori_err_angle(&c.q_r, &sp.q_rd),
+        ))
+    }
+
+    fn sample(
+        &self,
+        t: f64,
+        x: &State,
+        eval: &Evaluation,
+        data: &ChainData,
+        drift: Drift,
+    ) -> Result<Sample, SimError> {
+        let (ap, ao, rp, ro) = self.cooperative_errors(t, data)?;
+        let q_o = data.object.quat();
+        Ok(Sample {
+            t,
+            q: self.wire(&x.q),
+            h_int: eval.h_int.into(),
+            h_ext: data.grasp.w(&eval.accel.h).into(),
+            abs_pos_err_norm: ap.norm(),
+            abs_ori_err_angle: ao,
+            rel_pos_err_norm: rp.norm(),
+            rel_ori_err_angle: ro,
+            lyapunov: self.lyapunov(x, eval, data),
+            constraint_drift: drift,
+            tau: self.wire(&eval.tau),
+            object_position: data.object.pos.into(),
+            object_orientation: [q_o.w, q_o.i, q_o.j, q_o.k],
+        })
+    }
+
+    fn final_state(
+        &self,
+        t: f64,
+        x: &State,
+        eval: &Evaluation,
+        data: &ChainData,
+    ) -> Result<FinalState, SimError> {
+        let (ap, ao, rp, ro) = self.cooperative_errors(t, data)?;
+        let e = &eval.action.e;
+        Ok(FinalState {
+            t,
+            q: self.wire(&x.q),
+            qd: self.wire(&x.qd),
+            ee_errors: std::array::from_fn(|i| std::array::from_fn(|k| e[6 * i + k])),
+            abs_pos_err: ap.into(),
+            abs_ori_err_angle: ao,
+            rel_pos_err: rp.into(),
+            rel_ori_err_angle: ro,
+            h: eval.accel.h.into(),
+            h_int: eval.h_int.into(),
+            h_ext: data.grasp.w(&eval.accel.h).into(),
+            lyapunov: self.lyapunov(x, eval, data),
+            tau: self.wire(&eval.tau),
+        })
+    }
+}
+
+/// Watches the joints against their position limits (reported, never enforced): the
+/// first time each joint leaves its range, and how far it went.
+struct JointLimitWatch {
+    /// Per stacked joint: (time it first left, largest excursion beyond the range, limit).
+    left: Vec<Option<(f64, f64, [f64; 2])>>,
+    limits: Vec<Option<[f64; 2]>>,
+}
+
+impl JointLimitWatch {
+    fn new(model: &ChainModel) -> Self {
+        let limits: Vec<Option<[f64; 2]>> = (0..2)
+            .flat_map(|i| (0..model.arms[i].n).map(move |j| model.arms[i].joints[j].limits))
+            .collect();
+        Self {
+            left: vec![None; limits.len()],
+            limits,
+        }
+    }
+
+    #[inline]
+    fn check(&mut self, _model: &ChainModel, q: &ChainVec, t: f64) {
+        for (k, lim) in self.limits.iter().enumerate() {
+            let Some([lo, hi]) = *lim else { continue };
+            let beyond = (lo - q[k]).max(q[k] - hi);
+            if beyond > 0.0 {
+                let entry = self.left[k].get_or_insert((t, 0.0, [lo, hi]));
+                entry.1 = entry.1.max(beyond);
+            }
+        }
+    }
+
+    fn warnings(&self, model: &ChainModel) -> Vec<String> {
+        let n1 = model.arms[0].n;
+        self.left
+            .iter()
+            .enumerate()
+            .filter_map(|(k, l)| {
+                let (t, beyond, [lo, hi]) = (*l)?;
+                let (i, j) = if k < n1 { (0, k) } else { (1, k - n1) };
+                Some(format!(
+                    "arm {} joint {:?} left its range [{lo}, {hi}] at t = {t:.3} s, by up to {beyond:.4} (limits are reported, not enforced)",
+                    i + 1,
+                    model.arms[i].joint_names[j]
+                ))
+            })
+            .collect()
+    }
+}
+
+/// Parses, compiles and runs a scenario given as JSON text.
+pub fn run_json(json: &str, observer: &mut dyn Observer) -> Result<SimResult, RunError> {
+    let scenario = coopsim_api::parse_scenario(json).map_err(RunError::Invalid)?;
+    let sim = Simulation::new(&scenario).map_err(RunError::Invalid)?;
+    sim.run(observer).map_err(RunError::Simulation)
+}
+
+/// Either bad input or a failed simulation.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunError {
+    Invalid(ValidationErrors),
+    Simulation(SimError),
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::Invalid(e) => write!(f, "invalid scenario:\n{e}"),
+            RunError::Simulation(e) => write!(f, "simulation failed: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
