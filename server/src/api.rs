@@ -472,10 +472,26 @@ fn csv_f(v: f64) -> String {
     serde_json::to_string(&v).expect("a float serialises")
 }
 
+/// Column names of a joint-space series: `{prefix}{arm}_{joint}` (1-based) when the
+/// result says each arm's n, else `{prefix}{k}` for results stored before per-arm models.
+fn joint_columns(r: &SimResult, prefix: &str) -> Vec<String> {
+    match r.arms.as_slice() {
+        [a, b] => (0..a.n)
+            .map(|j| format!("{prefix}1_{}", j + 1))
+            .chain((0..b.n).map(|j| format!("{prefix}2_{}", j + 1)))
+            .collect(),
+        _ => {
+            let n = r.series.first().map_or(0, |s| s.q.len());
+            (1..=n).map(|k| format!("{prefix}{k}")).collect()
+        }
+    }
+}
+
 fn run_csv(r: &SimResult) -> String {
     let mut out = String::from("t");
-    for i in 1..=12 {
-        out.push_str(&format!(",q{i}"));
+    for c in joint_columns(r, "q") {
+        out.push(',');
+        out.push_str(&c);
     }
     for what in ["h_int", "h_ext"] {
         for c in ["fx", "fy", "fz", "mx", "my", "mz"] {
@@ -483,8 +499,9 @@ fn run_csv(r: &SimResult) -> String {
         }
     }
     out.push_str(",abs_pos_err_norm,abs_ori_err_angle,rel_pos_err_norm,rel_ori_err_angle,lyapunov,drift_position,drift_orientation");
-    for i in 1..=12 {
-        out.push_str(&format!(",tau{i}"));
+    for c in joint_columns(r, "tau") {
+        out.push(',');
+        out.push_str(&c);
     }
     out.push('\n');
     for x in &r.series {

@@ -4,6 +4,8 @@
 //!   fixture `{"scenario": ..., "expected": ...}`) and write the result JSON.
 //! * `coopsim run --preset NAME`: run a built-in preset.
 //! * `coopsim presets [NAME]`: list the presets, or print one preset's scenario JSON.
+//! * `coopsim urdf ROBOT.urdf [--base LINK] [--tip LINK]`: the link tree of a URDF, and the
+//!   arm a chain of it makes (joints, limits, bodies) — to choose `base_link`/`tip_link`.
 //! * `coopsim serve [--addr A] [--db PATH] [--workers N] ...`: the REST job service with
 //!   the browser page (see the README and `/docs`).
 //!
@@ -51,6 +53,20 @@ enum Command {
     Presets {
         /// Preset to print.
         name: Option<String>,
+    },
+    /// Show a URDF's link tree, and the arm that the chain from --base to --tip makes.
+    Urdf {
+        /// The URDF file.
+        file: PathBuf,
+        /// First link of the chain (default: the root link).
+        #[arg(long)]
+        base: Option<String>,
+        /// Last link of the chain.
+        #[arg(long)]
+        tip: Option<String>,
+        /// A joint held fixed, as NAME=VALUE (repeat for several).
+        #[arg(long = "lock", value_name = "NAME=VALUE")]
+        locked: Vec<String>,
     },
     /// Serve the REST job API (/v1, docs at /docs) and the browser page (/).
     Serve(ServeArgs),
@@ -221,8 +237,10 @@ fn run(
         (Some(path), None) => {
             let text = std::fs::read_to_string(&path)
                 .map_err(|e| invalid(format!("cannot read {}: {e}", path.display())))?;
-            let s = coopsim_api::parse_scenario(&text)
+            let mut s = coopsim_api::parse_scenario(&text)
                 .map_err(|e| invalid(format!("invalid scenario {}:\n{e}", path.display())))?;
+            let dir = path.parent().map(PathBuf::from).unwrap_or_default();
+            read_urdf_files(&mut s, &dir)?;
             (s, path.display().to_string())
         }
         (None, None) => return Err(invalid("give a scenario file or --preset NAME")),
@@ -264,6 +282,116 @@ fn run(
     }
 }
 
+/// Replaces every arm's `urdf_file` (relative to the scenario file's folder) by the
+/// document it names. Only the command line reads files; the server refuses them.
+fn read_urdf_files(s: &mut coopsim_api::Scenario, dir: &std::path::Path) -> Result<(), Failure> {
+    for (i, arm) in s.arms.iter_mut().enumerate() {
+        if let coopsim_api::ArmModelSpec::Urdf(u) = &mut arm.model
+            && let Some(file) = u.urdf_file.take()
+        {
+            let path = dir.join(&file);
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                invalid(format!(
+                    "/arms/{i}/model/urdf_file: cannot read {}: {e}",
+                    path.display()
+                ))
+            })?;
+            if u.urdf.is_some() || u.builtin.is_some() {
+                return Err(invalid(format!(
+                    "/arms/{i}/model: give one of \"urdf\", \"urdf_file\" or \"builtin\", not several"
+                )));
+            }
+            u.urdf = Some(text);
+        }
+    }
+    Ok(())
+}
+
+/// `coopsim urdf`: the link tree, and the arm of one chain.
+fn show_urdf(
+    file: PathBuf,
+    base: Option<String>,
+    tip: Option<String>,
+    locked: Vec<String>,
+) -> Result<(), Failure> {
+    use coopsim_sim::model::urdf::{ChainSpec, UrdfRobot};
+    let text = std::fs::read_to_string(&file)
+        .map_err(|e| invalid(format!("cannot read {}: {e}", file.display())))?;
+    let robot = UrdfRobot::parse(&text).map_err(|e| invalid(format!("{}: {e}", file.display())))?;
+    println!(
+        "robot {:?}: {} links, {} joints",
+        robot.name,
+        robot.links.len(),
+        robot.joints.len()
+    );
+    let tree = robot.tree();
+    fn print_tree(tree: &[(String, Option<String>)], robot: &UrdfRobot, link: &str, depth: usize) {
+        let joint = robot.joints.iter().find(|j| j.child == link);
+        let how = joint.map_or(String::new(), |j| {
+            format!("  <- {} ({})", j.name, j.kind.name())
+        });
+        println!("{}{link}{how}", "  ".repeat(depth));
+        for (child, _) in tree.iter().filter(|(_, p)| p.as_deref() == Some(link)) {
+            print_tree(tree, robot, child, depth + 1);
+        }
+    }
+    for root in robot.roots() {
+        print_tree(&tree, &robot, root, 0);
+    }
+    let Some(tip) = tip else {
+        println!(
+            "(give --tip LINK, and --base LINK if not the root, to see the arm of that chain)"
+        );
+        return Ok(());
+    };
+    let mut locked_joints = std::collections::BTreeMap::new();
+    for l in &locked {
+        let (name, value) = l
+            .split_once('=')
+            .ok_or_else(|| invalid(format!("--lock {l:?}: expected NAME=VALUE")))?;
+        let value: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| invalid(format!("--lock {l:?}: {value:?} is not a number")))?;
+        locked_joints.insert(name.trim().to_string(), value);
+    }
+    let spec = ChainSpec {
+        base_link: base.as_deref(),
+        tip_link: &tip,
+        locked_joints: &locked_joints,
+    };
+    let frame = coopsim_sim::dynamics::spatial::Frame::IDENTITY;
+    let arm = robot.chain(&spec, frame, frame).map_err(|e| {
+        let e = e.at("", "urdf");
+        invalid(format!(
+            "{}: {}",
+            e.field.trim_start_matches('/'),
+            e.problem
+        ))
+    })?;
+    let m = &arm.model;
+    println!("\narm: {} joints", m.n);
+    for j in 0..m.n {
+        let limits = m.joints[j]
+            .limits
+            .map_or("no limits".to_string(), |[lo, hi]| format!("[{lo}, {hi}]"));
+        let effort = m.torque_limits.map_or(f64::INFINITY, |t| t[j]);
+        println!(
+            "  {:>2} {:<24} {:<9} {limits:<24} effort {effort}  damping {}  body mass {:.4} kg ({})",
+            j + 1,
+            m.joint_names[j],
+            m.joints[j].kind.as_str(),
+            arm.damping[j],
+            m.bodies[j].mass,
+            m.body_name(j)
+        );
+    }
+    for w in &arm.warnings {
+        println!("warning: {w}");
+    }
+    Ok(())
+}
+
 fn list_presets(name: Option<String>) -> Result<(), Failure> {
     match name {
         Some(name) => {
@@ -291,6 +419,12 @@ fn main() -> ExitCode {
             summary_only,
         } => run(scenario, preset, out, pretty, summary_only),
         Command::Presets { name } => list_presets(name),
+        Command::Urdf {
+            file,
+            base,
+            tip,
+            locked,
+        } => show_urdf(file, base, tip, locked),
         Command::Serve(args) => serve(args),
     };
     match outcome {

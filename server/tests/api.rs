@@ -601,3 +601,46 @@ async fn openapi_is_3_1_covers_every_route_and_refs_resolve() {
     assert!(metrics.contains("# TYPE coopsim_steps_total counter"));
     s.stop().await;
 }
+
+/// URDF arms through the job service: a Panda + UR5 run equals the CLI bit for bit, the
+/// result reports each arm, and the CSV has one column per joint of each arm.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn urdf_arms_run_on_the_server_like_on_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = start(&dir.path().join("db"), limits(2)).await;
+    let scenario = preset_scenario("panda_ur5", &[("/sim/duration", json!(0.5))]);
+    let (status, job) = s.post("/v1/jobs", &json!({"scenario": scenario})).await;
+    assert_eq!(status, 202, "{job}");
+    let id = job["id"].as_u64().unwrap();
+    let job = s.wait_terminal(id).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let (_, result) = s.get(&format!("/v1/jobs/{id}/result")).await;
+    assert_eq!(
+        deterministic(result.clone()),
+        deterministic(cli_result(&scenario))
+    );
+    assert_eq!(result["arms"][0]["model"], "panda");
+    assert_eq!(result["arms"][1]["model"], "ur5");
+    assert_eq!(
+        result["summary"]["final"]["q"].as_array().unwrap().len(),
+        13
+    );
+    let csv = s.text(&format!("/v1/jobs/{id}/series.csv")).await;
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let q_cols: Vec<&&str> = head.iter().filter(|h| h.starts_with('q')).collect();
+    assert_eq!(q_cols.len(), 13);
+    assert_eq!(*q_cols[7], "q2_1");
+    assert!(head.contains(&"tau1_7") && head.contains(&"tau2_6"));
+    let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let series = result["series"].as_array().unwrap();
+    let q26: f64 = last[col("q2_6")].parse().unwrap();
+    assert_eq!(q26, series.last().unwrap()["q"][12].as_f64().unwrap());
+    // The inverse-kinematics preset as preset + overrides.
+    let id = s.submit(&short("panda_pair_ik", 0.2)).await;
+    let job = s.wait_terminal(id).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let (_, r) = s.get(&format!("/v1/jobs/{id}/result?series=false")).await;
+    assert_eq!(r["arms"][1]["q0_source"], "inverse_kinematics");
+    s.stop().await;
+}

@@ -359,6 +359,64 @@ async fn bad_requests_get_specific_problems_and_change_nothing() {
             Some("?width"),
             "[200, 4000]",
         ),
+        post(
+            "urdf_file in a request (the server reads no files)",
+            json!({"scenario": preset_scenario("panda_pair", &[(
+                "/arms/0/model",
+                json!({"urdf_file": "/etc/passwd", "tip_link": "panda_hand"}),
+            )])}),
+            422,
+            "/scenario/arms/0/model/urdf_file",
+            "only the command line",
+        ),
+        post(
+            "malformed URDF",
+            json!({"scenario": preset_scenario("panda_pair", &[(
+                "/arms/1/model",
+                json!({"urdf": "<robot name=\"r\">\n<link name=\"a\">\n</robot>", "tip_link": "a"}),
+            )])}),
+            422,
+            "/scenario/arms/1/model/urdf",
+            "line 3, column 1",
+        ),
+        post(
+            "URDF with entity declarations",
+            json!({"scenario": preset_scenario("panda_pair", &[(
+                "/arms/0/model",
+                json!({"urdf": "<?xml version=\"1.0\"?>\n<!DOCTYPE r [<!ENTITY a \"b\">]><robot name=\"&a;\"/>", "tip_link": "a"}),
+            )])}),
+            422,
+            "/scenario/arms/0/model/urdf",
+            "no entity is expanded",
+        ),
+        post(
+            "unknown tip link of a built-in URDF robot",
+            json!({"preset": "panda_pair", "overrides": {
+                "/arms/0/model": {"builtin": "panda", "tip_link": "panda_hnad"}
+            }}),
+            422,
+            "/overrides/~1arms~10~1model",
+            "nearest link names: \"panda_hand\"",
+        ),
+        post(
+            "q0 of the wrong length for a 7-joint arm",
+            json!({"scenario": preset_scenario("panda_pair", &[(
+                "/arms/1/q0",
+                json!([0.0, 0.0, 0.0, -1.5, 0.0, 1.5]),
+            )])}),
+            422,
+            "/scenario/arms/1/q0",
+            "7 values expected",
+        ),
+        post(
+            "an unreachable object pose",
+            json!({"preset": "panda_pair_ik", "overrides": {
+                "/object/pose0/position": [0.0, 0.0, 3.0]
+            }}),
+            422,
+            "/overrides/~1object~1pose0~1position",
+            "cannot reach its grasp",
+        ),
         get(
             "unknown preset",
             "/v1/presets/nope".into(),

@@ -109,3 +109,103 @@ fn bad_input_exits_2_with_a_field_specific_message() {
             .contains("cannot read")
     );
 }
+
+/// A scenario file naming its URDF files (relative to the scenario's folder) gives the
+/// same result as the same chains given inline; a missing file is a clear error.
+#[test]
+fn urdf_files_are_read_relative_to_the_scenario() {
+    let dir = tempfile::tempdir().unwrap();
+    let robots =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../wasm-sim/src/model/robots");
+    std::fs::create_dir(dir.path().join("urdf")).unwrap();
+    std::fs::copy(
+        robots.join("panda.urdf"),
+        dir.path().join("urdf/panda.urdf"),
+    )
+    .unwrap();
+    std::fs::copy(
+        robots.join("ur5_robot.urdf"),
+        dir.path().join("urdf/ur5.urdf"),
+    )
+    .unwrap();
+    let fx: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixture("dev6_panda_ur5_inconsistent.json")).unwrap(),
+    )
+    .unwrap();
+    let mut v = fx["scenario"].clone();
+    v["sim"]["duration"] = serde_json::json!(0.5);
+    let inline = dir.path().join("inline.json");
+    std::fs::write(&inline, v.to_string()).unwrap();
+    for (i, file) in ["urdf/panda.urdf", "urdf/ur5.urdf"].iter().enumerate() {
+        let m = v["arms"][i]["model"].as_object_mut().unwrap();
+        m.remove("urdf");
+        m.insert("urdf_file".into(), serde_json::json!(file));
+    }
+    let by_file = dir.path().join("by_file.json");
+    std::fs::write(&by_file, v.to_string()).unwrap();
+    let run = |p: &std::path::Path| {
+        let out = coopsim()
+            .arg("run")
+            .arg(p)
+            .arg("--summary-only")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let mut r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        r["summary"]["wall_time_s"] = serde_json::json!(0);
+        r
+    };
+    let (a, b) = (run(&inline), run(&by_file));
+    assert_eq!(a, b);
+    assert_eq!(a["arms"][0]["n"], 7);
+    assert_eq!(a["arms"][1]["joint_names"][5], "wrist_3_joint");
+    // Run from another working directory: the path is relative to the scenario file.
+    let out = coopsim()
+        .current_dir(std::env::temp_dir())
+        .arg("run")
+        .arg(&by_file)
+        .arg("--summary-only")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    v["arms"][1]["model"]["urdf_file"] = serde_json::json!("urdf/nope.urdf");
+    std::fs::write(&by_file, v.to_string()).unwrap();
+    let out = coopsim().arg("run").arg(&by_file).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains("/arms/1/model/urdf_file") && err.contains("nope.urdf"),
+        "{err}"
+    );
+}
+
+#[test]
+fn urdf_command_shows_the_tree_and_the_chain() {
+    let robots =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../wasm-sim/src/model/robots");
+    let out = coopsim()
+        .arg("urdf")
+        .arg(robots.join("ur5_robot.urdf"))
+        .args(["--tip", "tool0"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("arm: 6 joints"), "{text}");
+    assert!(
+        text.contains("wrist_3_joint") && text.contains("tool0"),
+        "{text}"
+    );
+    let out = coopsim()
+        .arg("urdf")
+        .arg(robots.join("ur5_robot.urdf"))
+        .args(["--tip", "tool00"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8(out.stderr).unwrap().contains("\"tool0\""));
+}

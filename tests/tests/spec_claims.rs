@@ -395,3 +395,61 @@ fn rk4_is_fourth_order_and_the_cheaper_schemes_have_their_orders() {
         );
     }
 }
+
+/// A redundant pair (Panda + UR5) with virtual sticks r_i != 0 and inconsistent
+/// set-points: no closed form; the task-space Newton prediction (SPEC §9: task-space
+/// quantities only) against the simulated steady state.
+#[test]
+fn redundant_general_grasp_matches_the_task_space_prediction() {
+    let mut s = preset("panda_ur5");
+    const STICK: f64 = 0.08;
+    for (i, arm) in s.arms.iter_mut().enumerate() {
+        let q = &arm.tool.orientation;
+        let r = coopsim_sim::dynamics::spatial::quat_to_matrix(
+            &coopsim_sim::dynamics::spatial::Quat::new(q.w, q.x, q.y, q.z),
+        );
+        let g = r.transpose() * coopsim_sim::dynamics::spatial::Vec3::new(0.0, 0.0, -STICK);
+        arm.tool.position[2] -= STICK;
+        s.object.grasps[i].position = [g.x, g.y, g.z];
+    }
+    // The consistent relative position for these sticks, plus the preset's inconsistency.
+    let sim = Simulation::new(&s).unwrap();
+    let (g0, g1) = (sim.model.grasps[0].pos, sim.model.grasps[1].pos);
+    let q_ad = s.setpoint.q_ad;
+    let r_ad = coopsim_sim::dynamics::spatial::quat_to_matrix(
+        &coopsim_sim::dynamics::spatial::Quat::new(q_ad.w, q_ad.x, q_ad.y, q_ad.z),
+    );
+    let consistent = r_ad * (g1 - g0);
+    for k in 0..3 {
+        s.setpoint.p_rd[k] += consistent[k];
+    }
+    s.sim.duration = 12.0;
+    s.sim.record_dt = 0.1;
+    let r = run(&s);
+    let p = r.summary.prediction.as_ref().expect("a prediction");
+    assert_eq!(p.method, PredictionMethod::NumericalTaskSpace);
+    assert!(
+        p.q.is_none(),
+        "a redundant arm's joint configuration is not predicted"
+    );
+    let f = &r.summary.final_state;
+    assert_close(
+        "e vs task-space prediction",
+        &flat(&f.ee_errors),
+        &flat(&p.ee_errors),
+        STEADY_E_TOL,
+        0.0,
+    );
+    assert_close(
+        "h_int vs task-space prediction",
+        &f.h_int,
+        &p.h_int,
+        STEADY_H_TOL,
+        0.0,
+    );
+    assert!(
+        p.h_int.iter().any(|v| v.abs() > 1.0),
+        "the inconsistency must squeeze the object: {:?}",
+        p.h_int
+    );
+}

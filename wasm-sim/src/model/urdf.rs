@@ -153,7 +153,17 @@ fn parse_error(text: &str, e: roxmltree::Error) -> String {
                 "the URDF has a document type declaration{pos}: DTDs and entity declarations are not accepted (no entity is expanded)"
             )
         }
-        e => format!("the URDF is not well-formed XML: {e}"),
+        e => {
+            let pos = e.pos();
+            let text = e.to_string();
+            let what = text
+                .strip_suffix(&format!(" at {}:{}", pos.row, pos.col))
+                .unwrap_or(&text);
+            format!(
+                "the URDF is not well-formed XML at line {}, column {}: {what}",
+                pos.row, pos.col
+            )
+        }
     }
 }
 
@@ -184,12 +194,27 @@ impl<'a, 'input> Reader<'a, 'input> {
                 pos.row,
                 pos.col
             ),
-            None => format!(
-                "<{}> (line {}, column {})",
-                node.tag_name().name(),
-                pos.row,
-                pos.col
-            ),
+            None => {
+                // Name the link or joint the element belongs to.
+                let owner = node
+                    .ancestors()
+                    .skip(1)
+                    .find_map(|a| a.attribute("name").map(|n| (a.tag_name().name(), n)));
+                match owner {
+                    Some((tag, name)) => format!(
+                        "<{}> of {tag} \"{name}\" (line {}, column {})",
+                        node.tag_name().name(),
+                        pos.row,
+                        pos.col
+                    ),
+                    None => format!(
+                        "<{}> (line {}, column {})",
+                        node.tag_name().name(),
+                        pos.row,
+                        pos.col
+                    ),
+                }
+            }
         }
     }
 

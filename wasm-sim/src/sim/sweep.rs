@@ -76,11 +76,18 @@ fn rehome(
     ValidationErrors(
         e.0.into_iter()
             .map(|f| {
-                if let Some(key) = overrides
+                // The override the error lies at or below, or else one inside the
+                // field the error names (the value set there made the field invalid).
+                let at_or_below = overrides
                     .keys()
                     .filter(|k| f.field == **k || f.field.starts_with(&format!("{k}/")))
-                    .max_by_key(|k| k.len())
-                {
+                    .max_by_key(|k| k.len());
+                let inside = || {
+                    overrides
+                        .keys()
+                        .find(|k| !f.field.is_empty() && k.starts_with(&format!("{}/", f.field)))
+                };
+                if let Some(key) = at_or_below.or_else(inside) {
                     let inner = if f.field == *key {
                         f.problem
                     } else {
