@@ -19,7 +19,8 @@
 
 use crate::control::laws::Controller;
 use crate::control::taskspace::{CooperativeSetpoints, ee_error};
-use crate::dynamics::chain::{ChainData, ChainModel, update_dynamics, update_positions};
+use crate::dynamics::arm::gravity_torque;
+use crate::dynamics::chain::{ChainData, ChainModel, update_positions};
 use crate::dynamics::spatial::*;
 use coopsim_api::{ControlLaw, Prediction, PredictionMethod};
 
@@ -129,7 +130,15 @@ fn residual(
     let mut data = ChainData::default();
     let q = chain_vec(&q.as_slice()[..6], &q.as_slice()[6..]).ok_or("not two 6-joint arms")?;
     update_positions(model, &q, &mut data);
-    update_dynamics(model, &ChainVec::zeros(), &mut data);
+    // Only the gravity torques of the dynamics stage enter the equilibrium conditions.
+    for i in 0..2 {
+        data.gravity_torque[i] = gravity_torque(
+            &model.arms[i],
+            &data.kin[i],
+            &model.gravity,
+            &JVec::repeat(1.0),
+        );
+    }
     // Stable branch: eta~_i = Q_id . Q_i >= 0.
     let quats: [Quat; 2] =
         std::array::from_fn(|i| same_hemisphere(data.kin[i].tool.quat(), &ctrl.setpoints.q_d[i]));

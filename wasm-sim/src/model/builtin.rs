@@ -2,7 +2,9 @@
 //! verbatim with their licenses (`robots/`): the Franka Emika Panda and the Universal
 //! Robots UR5, from example-robot-data 6.0.0.
 
+use crate::model::urdf::UrdfRobot;
 use coopsim_api::RobotSpec;
+use std::sync::OnceLock;
 
 /// The built-in PUMA 560 (roboticstoolbox-python 1.5, `robots/puma560.json`).
 pub const PUMA560_JSON: &str = include_str!("robots/puma560.json");
@@ -14,10 +16,14 @@ pub const UR5_URDF: &str = include_str!("robots/ur5_robot.urdf");
 pub const PANDA_LICENSE: &str = include_str!("robots/panda.LICENSE");
 pub const UR5_LICENSE: &str = include_str!("robots/ur5.LICENSE");
 
-/// The built-in PUMA 560 description.
+/// The built-in PUMA 560 description (parsed once).
 pub fn puma560_spec() -> RobotSpec {
-    // The embedded file is part of the build and parsed by every test.
-    serde_json::from_str(PUMA560_JSON).expect("embedded puma560.json is valid")
+    static SPEC: OnceLock<RobotSpec> = OnceLock::new();
+    SPEC.get_or_init(|| {
+        // The embedded file is part of the build and parsed by every test.
+        serde_json::from_str(PUMA560_JSON).expect("embedded puma560.json is valid")
+    })
+    .clone()
 }
 
 /// A built-in URDF robot with its default chain.
@@ -83,6 +89,21 @@ pub const PUMA560_READY: [f64; 6] = [
     std::f64::consts::FRAC_PI_4,
     0.0,
 ];
+
+impl BuiltinUrdf {
+    /// The parsed document (parsed once per process).
+    pub fn robot(&self) -> &'static UrdfRobot {
+        static PANDA_ROBOT: OnceLock<UrdfRobot> = OnceLock::new();
+        static UR5_ROBOT: OnceLock<UrdfRobot> = OnceLock::new();
+        let cell = if self.name == PANDA.name {
+            &PANDA_ROBOT
+        } else {
+            &UR5_ROBOT
+        };
+        // The embedded documents are part of the build and parsed by every test.
+        cell.get_or_init(|| UrdfRobot::parse(self.urdf).expect("embedded URDF is valid"))
+    }
+}
 
 /// The built-in URDF robot of that name.
 pub fn urdf_robot(name: &str) -> Option<BuiltinUrdf> {

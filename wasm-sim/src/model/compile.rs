@@ -62,12 +62,15 @@ fn urdf_arm(
             "urdf_file names a file, and only the command line (`coopsim run`) reads files: give the URDF document itself as \"urdf\"",
         ));
     }
-    let (text, key) = match (&u.urdf, builtin) {
-        (Some(text), _) => (text.as_str(), "urdf"),
-        (None, Some(b)) => (b.urdf, "builtin"),
+    let parsed;
+    let (robot, key) = match (&u.urdf, builtin) {
+        (Some(text), _) => {
+            parsed = UrdfRobot::parse(text).map_err(|m| err(format!("{field}/urdf"), m))?;
+            (&parsed, "urdf")
+        }
+        (None, Some(b)) => (b.robot(), "builtin"),
         (None, None) => return Err(err(field, "no URDF document (\"urdf\") given")),
     };
-    let robot = UrdfRobot::parse(text).map_err(|m| err(format!("{field}/{key}"), m))?;
     let mut locked: BTreeMap<String, f64> = BTreeMap::new();
     if let Some(b) = builtin
         && u.urdf.is_none()

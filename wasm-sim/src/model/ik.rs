@@ -40,15 +40,18 @@ pub fn reach(model: &ArmModel, kin: &ArmKinematics) -> f64 {
 /// singularity, 1 for an isotropic arm.
 pub fn singularity_measure(model: &ArmModel, kin: &ArmKinematics) -> f64 {
     let l = reach(model, kin).max(1e-9);
-    let mut js = nalgebra::DMatrix::<f64>::zeros(6, model.n);
-    for c in 0..model.n {
-        for r in 0..6 {
-            js[(r, c)] = kin.jacobian[(r, c)] / if r < 3 { l } else { 1.0 };
+    let mut js = kin.jacobian;
+    for r in 0..3 {
+        for c in 0..model.n {
+            js[(r, c)] /= l;
         }
     }
-    let sv = js.singular_values();
-    let (min, max) = (sv.min(), sv.max());
-    if max > 0.0 { min / max } else { 0.0 }
+    // The singular values of J_s are the square roots of the eigenvalues of J_s J_s^T
+    // (6 x 6 for any n; no allocation). Their ratio keeps about 4 digits down to 1e-6.
+    let jjt: Mat6 = js * js.transpose();
+    let e = jjt.symmetric_eigen().eigenvalues;
+    let (min, max) = (e.min().max(0.0), e.max());
+    if max > 0.0 { (min / max).sqrt() } else { 0.0 }
 }
 
 /// The SE(3) error that moves the tool to `target`, world axes [m, rad].

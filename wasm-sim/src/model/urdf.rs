@@ -717,10 +717,12 @@ impl UrdfRobot {
                 ));
             }
             let child = self.link_index[&j.child];
+            // The chain's next moving joint may lie below a fixed or locked joint of the
+            // chain: keep looking for it at every depth.
             self.merge_subtree(
                 child,
                 x.compose(&self.held(j, value)),
-                None,
+                stop_joint,
                 locked,
                 body,
                 names,
