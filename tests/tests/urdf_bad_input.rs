@@ -339,3 +339,19 @@ fn odd_inertias_are_warnings_with_the_numbers() {
         "{w}"
     );
 }
+
+#[test]
+fn an_oversized_document_is_refused_before_it_is_read() {
+    let huge = format!(
+        "{}<!--{}-->",
+        PANDA_URDF,
+        "x".repeat(coopsim_api::MAX_URDF_BYTES)
+    );
+    let v = with_urdf(&huge, panda_chain());
+    let e = coopsim_api::scenario_from_value(v).unwrap_err();
+    assert_eq!(e.first().field, "/arms/0/model/urdf");
+    assert!(
+        e.first().problem.contains("more than the 2097152 accepted"),
+        "{e}"
+    );
+}
