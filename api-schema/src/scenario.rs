@@ -14,6 +14,8 @@ use std::fmt;
 /// object form is accepted: a bare 4-array has no agreed component order.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+// The hand-written Deserialize below refuses unknown fields; this tells the schema.
+#[serde(deny_unknown_fields)]
 pub struct Quat {
     pub w: f64,
     pub x: f64,
@@ -264,9 +266,11 @@ impl UrdfModelSpec {
 }
 
 /// A serial chain in standard DH convention with link inertial parameters (the shape of
-/// `puma560.json`; documentation-only keys of that file are ignored), n >= 6 joints.
+/// `puma560.json`), n >= 6 joints. Unknown keys are refused (a typo such as `"mas"` must
+/// not pass silently); the documentation keys of `puma560.json` are accepted and ignored.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct RobotSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
@@ -274,12 +278,35 @@ pub struct RobotSpec {
     pub links: Vec<LinkSpec>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torque_limits_reference: Option<TorqueLimits>,
+    /// Documentation only (where the parameters come from); not used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// Documentation only; not used (all quantities are SI).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub units: Option<String>,
+    /// Documentation only; not used (the convention is standard DH, as above).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub convention: Option<String>,
+    /// Documentation only; not used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link_inertial_convention: Option<String>,
+    /// Documentation only; not used (gravity is `sim.gravity`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gravity: Option<[f64; 3]>,
+    /// Documentation only; not used (motor inertia and Coulomb friction are not modelled).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
+    pub not_used_motor_and_friction_terms: Option<serde_json::Value>,
+    /// Documentation only; not used (a nominal configuration of the source toolbox).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub qn_rtb_nominal: Option<Vec<f64>>,
 }
 
 /// Standard DH joint: `T_{j-1,j} = Rz(q_j + offset) Tz(d) Tx(a) Rx(alpha)` (revolute) or
 /// `Rz(offset) Tz(q_j + d) Tx(a) Rx(alpha)` (prismatic).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct JointSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub index: Option<u32>,
@@ -301,6 +328,7 @@ fn revolute() -> String {
 /// Inertial parameters of link j (fixed to DH frame j).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct LinkSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub index: Option<u32>,
@@ -315,6 +343,7 @@ pub struct LinkSpec {
 /// Joint torque limits [N m], used for warnings and optional saturation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct TorqueLimits {
     pub values: Vec<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -582,6 +582,33 @@ async fn openapi_is_3_1_covers_every_route_and_refs_resolve() {
                 .contains(&json!(field))
         );
     }
+    // Every object of the scenario refuses unknown fields (a typo must not pass silently).
+    fn closed_objects(v: &Value, path: &str, open: &mut Vec<String>) {
+        match v {
+            Value::Object(m) => {
+                if m.contains_key("properties")
+                    && m.get("additionalProperties") != Some(&json!(false))
+                {
+                    open.push(path.to_string());
+                }
+                for (k, x) in m {
+                    closed_objects(x, &format!("{path}/{k}"), open);
+                }
+            }
+            Value::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    closed_objects(x, &format!("{path}/{i}"), open);
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut open = Vec::new();
+    closed_objects(&schema, "", &mut open);
+    assert!(
+        open.is_empty(),
+        "object schemas admitting unknown fields: {open:?}"
+    );
     // Swagger UI is served offline.
     let ui = s.http.get(s.url("/docs/")).send().await.unwrap();
     assert_eq!(ui.status(), 200);

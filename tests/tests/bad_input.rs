@@ -353,3 +353,64 @@ fn an_inline_robot_equal_to_the_built_in_one_gives_the_same_run() {
     );
     assert!(!b.warnings.iter().any(|w| w.contains("triangle inequality")));
 }
+
+/// Regression (hardening issue, item 12): a typo in an inline robot was ignored.
+#[test]
+fn a_typo_in_an_inline_robot_is_refused() {
+    for (path, key) in [
+        ("", "masss"),
+        ("/links/2", "masss"),
+        ("/joints/0", "alpah"),
+        ("/torque_limits_reference", "valuse"),
+    ] {
+        let mut robot: Value =
+            serde_json::from_str(coopsim_sim::model::builtin::PUMA560_JSON).unwrap();
+        robot.pointer_mut(path).unwrap()[key] = json!(2.0);
+        let e = first_error(&with("/arms/0/model", robot));
+        assert!(
+            e.problem.contains(&format!("unknown field `{key}`")),
+            "{path}/{key}: {e}"
+        );
+    }
+}
+
+/// Regression (hardening issue, item 11): a massless distal link passed validation and
+/// failed at run time as "both arms lost rank"; now the start names the link.
+#[test]
+fn a_massless_distal_dh_link_is_named_at_the_start() {
+    let mut robot: Value = serde_json::from_str(coopsim_sim::model::builtin::PUMA560_JSON).unwrap();
+    robot["links"][5]["mass"] = json!(0.0);
+    robot["links"][5]["inertia_about_com"] =
+        json!([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]);
+    expect(
+        with("/arms/1/model", robot),
+        "/arms/1/model",
+        "joint \"joint6\" moves no mass or no inertia about its axis (link 6",
+    );
+}
+
+/// Regression (hardening issue, item 16): the start's singularity test mixed metres and
+/// radians; the measure is now the same whatever the unit of length.
+#[test]
+fn the_singularity_measure_does_not_depend_on_the_unit_of_length() {
+    use coopsim_sim::dynamics::arm::{ArmKinematics, forward_kinematics};
+    use coopsim_sim::dynamics::spatial::*;
+    use coopsim_sim::model::{builtin, dh, ik};
+    let spec = builtin::puma560_spec();
+    let mut scaled = spec.clone();
+    for j in &mut scaled.joints {
+        j.a *= 1000.0;
+        j.d *= 1000.0;
+    }
+    let q = jvec(&[0.3, 0.5, -2.9, 0.3, 1.1, -0.2]);
+    let tool = |s: f64| Frame::new(Mat3::identity(), Vec3::new(0.0, 0.0, 0.18 * s));
+    let measure = |spec: &coopsim_api::RobotSpec, s: f64| {
+        let m = dh::from_robot(spec, Frame::IDENTITY, tool(s), "").unwrap();
+        let mut kin = ArmKinematics::default();
+        forward_kinematics(&m, &q, &mut kin);
+        ik::singularity_measure(&m, &kin)
+    };
+    let (a, b) = (measure(&spec, 1.0), measure(&scaled, 1000.0));
+    assert!(a > 1e-3, "{a}");
+    assert!((a - b).abs() < 1e-12 * a.max(1.0), "{a} vs {b}");
+}

@@ -453,3 +453,68 @@ fn redundant_general_grasp_matches_the_task_space_prediction() {
         p.h_int
     );
 }
+
+/// Regression (hardening issue, item 13): joint limits were read and ignored. Leaving them
+/// is reported (never enforced), with the joint, the time and how far.
+#[test]
+fn leaving_a_joint_range_is_reported_with_joint_and_time() {
+    // The escape from {-1, 0} turns the PUMA wrists by almost a full turn.
+    let r = run(&preset("unstable_equilibrium"));
+    let w: Vec<&String> = r
+        .warnings
+        .iter()
+        .filter(|w| w.contains("left its range"))
+        .collect();
+    assert_eq!(w.len(), 2, "{:?}", r.warnings);
+    assert!(
+        w[0].starts_with(
+            "arm 1 joint \"joint6\" left its range [-4.642575810304916, 4.642575810304916] at t = "
+        ),
+        "{}",
+        w[0]
+    );
+    // A run that stays inside has none.
+    assert!(
+        !run(&preset("inconsistent_pd"))
+            .warnings
+            .iter()
+            .any(|w| w.contains("range")),
+    );
+}
+
+/// Hardening issue, item 14: at theta_rd = pi (eta_rd = 0) Q_rd and -Q_rd are the same
+/// rotation but give different set-points (the half rotation of (18) turns either way).
+/// The branch is the one given: the vector part's sign is kept, and both set-points are
+/// consistent with Q_rd (Q_2d = Q_1d * Q_rd, up to sign).
+#[test]
+fn q_rd_at_pi_keeps_the_given_sign() {
+    use coopsim_sim::control::taskspace::CooperativeSetpoints;
+    use coopsim_sim::dynamics::spatial::*;
+    let q_ad = Quat::new(1.0, 0.0, 0.0, 0.0);
+    let plus = CooperativeSetpoints::new(
+        Vec3::zeros(),
+        q_ad,
+        Vec3::zeros(),
+        Quat::new(0.0, 0.0, 0.0, 1.0),
+    );
+    let minus = CooperativeSetpoints::new(
+        Vec3::zeros(),
+        q_ad,
+        Vec3::zeros(),
+        Quat::new(0.0, 0.0, 0.0, -1.0),
+    );
+    assert_eq!(plus.q_rd.k, 1.0);
+    assert_eq!(minus.q_rd.k, -1.0);
+    let (a, b) = (plus.end_effectors(), minus.end_effectors());
+    // Q_1d is a quarter turn about -z for +Q_rd and about +z for -Q_rd.
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    assert_close("Q_1d(+)", &[a.q_d[0].w, a.q_d[0].k], &[s, -s], 1e-15, 0.0);
+    assert_close("Q_1d(-)", &[b.q_d[0].w, b.q_d[0].k], &[s, s], 1e-15, 0.0);
+    for e in [a, b] {
+        let rel = positive_scalar(e.q_d[0].conjugate() * e.q_d[1]);
+        assert!(
+            (rel.k.abs() - 1.0).abs() < 1e-15 && rel.w.abs() < 1e-15,
+            "{rel:?}"
+        );
+    }
+}

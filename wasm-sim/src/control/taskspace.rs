@@ -85,6 +85,11 @@ pub struct CooperativeSetpoints {
 
 impl CooperativeSetpoints {
     /// Normalises the quaternions (unit norm, eta_rd >= 0).
+    ///
+    /// At theta_rd = pi (eta_rd = 0) both signs of Q_rd satisfy eta_rd >= 0 and describe
+    /// the same rotation, but (18) halves it toward opposite sides: Q_1d turns by -pi/2 or
+    /// +pi/2 about k_rd. The sign given is kept (the vector part is not flipped), so the
+    /// user chooses the branch; both are consistent with Q_rd.
     pub fn new(p_ad: Vec3, q_ad: Quat, p_rd: Vec3, q_rd: Quat) -> Self {
         Self {
             p_ad,
