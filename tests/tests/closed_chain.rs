@@ -349,3 +349,26 @@ fn the_chain_solve_stays_valid_at_a_single_arm_singularity() {
     );
     check_kkt(&sim.model, &q, &qd, &ChainVec::from_element(1.0));
 }
+
+/// Regression (hardening issue, item 15): a failed projection returned silently.
+#[test]
+fn a_failed_projection_is_reported() {
+    let (sim, mut q, mut qd) = moving_state("inconsistent_pd", 5);
+    let mut model = sim.model.clone();
+    // Arm 2 without any mass: its M, and so the projection, is singular.
+    for b in &mut model.arms[1].bodies {
+        b.mass = 0.0;
+        b.inertia = Mat3::zeros();
+    }
+    q[8] += 1e-3;
+    let mut data = ChainData::default();
+    assert_eq!(
+        project(&model, &mut q, &mut qd, &mut data),
+        Err(ProjectionFailed)
+    );
+    // And with the real model it succeeds, removing the drift.
+    let (sim, mut q, mut qd) = moving_state("inconsistent_pd", 5);
+    q[8] += 1e-3;
+    assert_eq!(project(&sim.model, &mut q, &mut qd, &mut data), Ok(()));
+    assert!(data.drift.norm() < 1e-12, "{:?}", data.drift);
+}

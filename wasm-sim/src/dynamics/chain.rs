@@ -478,10 +478,20 @@ fn mul_n<const R: usize, const K: usize, const C: usize>(
     out
 }
 
+/// The projection onto the grasp constraint failed: `M` or `J_c M^-1 J_c^T` is singular
+/// (a massless body, or both arms lost rank in a common direction).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProjectionFailed;
+
 /// Projects `q` and then `qd` onto the constraint manifold (mass-weighted least change):
 /// `dq = -M^-1 J_c^T (J_c M^-1 J_c^T)^-1 c`, iterated; `dqd` likewise with `J_c qd`.
 /// Leaves `data` at the projected positions (dynamics stage not updated).
-pub fn project(model: &ChainModel, q: &mut ChainVec, qd: &mut ChainVec, data: &mut ChainData) {
+pub fn project(
+    model: &ChainModel,
+    q: &mut ChainVec,
+    qd: &mut ChainVec,
+    data: &mut ChainData,
+) -> Result<(), ProjectionFailed> {
     /// Newton iterations are stopped once the drift is below this (m / rad).
     const PROJECTION_TOLERANCE: f64 = 1e-14;
     let nt = model.dofs();
@@ -519,7 +529,7 @@ pub fn project(model: &ChainModel, q: &mut ChainVec, qd: &mut ChainVec, data: &m
             break;
         }
         let Some(dq) = correct(data, &data.drift) else {
-            return;
+            return Err(ProjectionFailed);
         };
         *q += dq;
         update_positions(model, q, data);
@@ -533,7 +543,7 @@ pub fn project(model: &ChainModel, q: &mut ChainVec, qd: &mut ChainVec, data: &m
         }
         c_rate[r] = v;
     }
-    if let Some(dqd) = correct(data, &c_rate) {
-        *qd += dqd;
-    }
+    let dqd = correct(data, &c_rate).ok_or(ProjectionFailed)?;
+    *qd += dqd;
+    Ok(())
 }

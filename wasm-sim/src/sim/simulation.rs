@@ -83,7 +83,12 @@ impl Simulation {
             evaluate(&self.model, &self.controller, cstate, xs, t, data).map(|e| e.derivative)
         })?;
         if self.model.stabilization.projection {
-            project(&self.model, &mut next.q, &mut next.qd, data);
+            project(&self.model, &mut next.q, &mut next.qd, data).map_err(|_| {
+                SimError::Singular {
+                    t: t + self.dt,
+                    what: "the projection onto the grasp constraint failed: M or J_c M^-1 J_c^T is singular (a massless body, or both arms lost rank in a common direction)".into(),
+                }
+            })?;
         }
         Ok(next)
     }
