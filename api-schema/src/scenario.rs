@@ -268,7 +268,7 @@ impl UrdfModelSpec {
 /// A serial chain in standard DH convention with link inertial parameters (the shape of
 /// `puma560.json`), n >= 6 joints. Unknown keys are refused (a typo such as `"mas"` must
 /// not pass silently); the documentation keys of `puma560.json` are accepted and ignored.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct RobotSpec {

@@ -1304,7 +1304,7 @@ fn random_dh(seed: u64) -> RobotSpec {
         name: Some(format!("dh{seed}")),
         joints,
         links,
-        torque_limits_reference: None,
+        ..RobotSpec::default()
     }
 }
 
