@@ -4,6 +4,7 @@
 //!   validation ([`Scenario::validate`]) that names the offending field as a JSON pointer.
 //! * [`result`]: the result of one simulation run (summary, prediction, series).
 //! * [`jobs`]: the job service's requests, job views, sweep results and problem details.
+//! * [`lab`]: teaching labs (format `coopsim-lab-v1`), student variants and answers.
 //!
 //! All quantities are SI (m, rad, kg, N, N m, s). Quaternions are always objects
 //! `{"w", "x", "y", "z"}` (Hamilton convention), poses are `{"position", "orientation"}`,
@@ -11,11 +12,13 @@
 
 pub mod error;
 pub mod jobs;
+pub mod lab;
 pub mod result;
 pub mod scenario;
 
 pub use error::{FieldError, ValidationErrors};
 pub use jobs::*;
+pub use lab::*;
 pub use result::*;
 pub use scenario::*;
 

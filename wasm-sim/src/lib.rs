@@ -11,7 +11,8 @@
 //! * [`dynamics`]: one arm's algorithms and the closed chain's KKT solve;
 //! * [`control`]: task-space variables, grasp algebra, the regulators;
 //! * [`analysis`]: the paper's equilibria, energy and the Lyapunov function;
-//! * [`sim`]: integration, recording, presets, sweeps.
+//! * [`sim`]: integration, recording, presets, sweeps;
+//! * [`labs`]: teaching labs, student variants and their computed answers.
 //!
 //! Immutable models ([`model::ArmModel`], [`dynamics::chain::ChainModel`],
 //! [`control::laws::Controller`]) stay apart from per-state data
@@ -34,6 +35,7 @@
 pub mod analysis;
 pub mod control;
 pub mod dynamics;
+pub mod labs;
 pub mod model;
 #[cfg(any(feature = "plot", target_arch = "wasm32"))]
 pub mod plot;
