@@ -229,3 +229,41 @@ pub fn parse_lab(text: &str) -> Result<Lab, crate::ValidationErrors> {
         ValidationErrors::one(FieldError::new(pointer, e.into_inner().to_string()))
     })
 }
+
+/// Version tag of a student's exported progress file.
+pub const LAB_PROGRESS_FORMAT: &str = "coopsim-lab-progress-v1";
+
+/// What a student hands in: their answers as typed (the page exports it as JSON).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct LabProgress {
+    /// Always [`LAB_PROGRESS_FORMAT`].
+    pub format: String,
+    pub lab: String,
+    pub student: String,
+    pub seed: u64,
+    /// Answers as typed, by question id.
+    #[serde(default)]
+    pub answers: BTreeMap<String, String>,
+    /// Checks made per question.
+    #[serde(default)]
+    pub tries: BTreeMap<String, u32>,
+    /// Steps the student ran (1-based).
+    #[serde(default)]
+    pub steps_done: Vec<usize>,
+    /// When the file was written (RFC 3339, as the browser gives it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub saved_at: Option<String>,
+}
+
+/// A student's grade: a verdict per question and the count of right answers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct LabGrade {
+    pub student: String,
+    /// By question id: the verdict (`unanswered` when the file has no answer).
+    pub verdicts: BTreeMap<String, String>,
+    pub right: u32,
+    pub questions: u32,
+}

@@ -298,3 +298,37 @@ fn bad_labs_name_the_field() {
     let e = labs::parse(&v.to_string()).unwrap_err();
     assert!(e.first().problem.contains("/controller/sigma/0"), "{e}");
 }
+
+#[test]
+fn a_progress_file_is_graded_against_the_sheet_row() {
+    let l = lab("inconsistent-setpoints");
+    let student = "grace.hopper";
+    let seed = labs::seed_of(student);
+    let (v, a) = labs::answers_of(&l, seed).unwrap();
+    let header = labs::sheet_columns(&l);
+    let row = labs::sheet_row(student, &v, &a);
+    assert_eq!(header.len(), row.len());
+    let expected = labs::answers_from_row(&l, &header, &row);
+    assert_eq!(expected, a.answers, "the sheet's digits read back exactly");
+    let mut answers = std::collections::BTreeMap::new();
+    answers.insert("q1".to_string(), format!("{:.6}", num(&a, "q1")));
+    answers.insert("q2".to_string(), format!("{}", num(&a, "q2") * 1.3));
+    answers.insert("q3".to_string(), "no idea".to_string());
+    let progress = coopsim_api::LabProgress {
+        format: coopsim_api::LAB_PROGRESS_FORMAT.into(),
+        lab: l.id.clone(),
+        student: student.into(),
+        seed,
+        answers,
+        tries: Default::default(),
+        steps_done: vec![1],
+        saved_at: None,
+    };
+    let g = labs::grade(&l, &expected, &progress);
+    assert_eq!(g.right, 1);
+    assert_eq!(g.questions, 5);
+    assert_eq!(g.verdicts["q1"], "right");
+    assert_eq!(g.verdicts["q2"], "wrong");
+    assert_eq!(g.verdicts["q3"], "unreadable");
+    assert_eq!(g.verdicts["q4"], "unanswered");
+}

@@ -424,3 +424,89 @@ pub fn check(q: &LabQuestion, computed: &AnswerValue, given: &str) -> (Verdict, 
         }
     }
 }
+
+/// Grades a student's progress file against the answers of their variant (from the
+/// instructor sheet, or computed): one verdict per question of the lab.
+pub fn grade(
+    lab: &Lab,
+    expected: &BTreeMap<String, AnswerValue>,
+    progress: &coopsim_api::LabProgress,
+) -> coopsim_api::LabGrade {
+    let mut verdicts = BTreeMap::new();
+    let mut right = 0;
+    for q in &lab.questions {
+        let v = match (progress.answers.get(&q.id), expected.get(&q.id)) {
+            (None, _) => "unanswered",
+            (Some(_), None) => "no answer on the sheet",
+            (Some(given), Some(answer)) => match check(q, answer, given).0 {
+                Verdict::Right => {
+                    right += 1;
+                    "right"
+                }
+                Verdict::Wrong => "wrong",
+                Verdict::Unreadable => "unreadable",
+            },
+        };
+        verdicts.insert(q.id.clone(), v.to_string());
+    }
+    coopsim_api::LabGrade {
+        student: progress.student.clone(),
+        verdicts,
+        right,
+        questions: lab.questions.len() as u32,
+    }
+}
+
+/// The column names of an instructor sheet: student, seed, the variant's parameters (by
+/// name), then one column per question.
+pub fn sheet_columns(lab: &Lab) -> Vec<String> {
+    let mut cols = vec!["student".to_string(), "seed".to_string()];
+    cols.extend(
+        lab.variant
+            .iter()
+            .map(|p| format!("{} [{}]", p.name, p.unit)),
+    );
+    cols.extend(lab.questions.iter().map(|q| q.id.clone()));
+    cols
+}
+
+/// One row of an instructor sheet, in the order of [`sheet_columns`].
+pub fn sheet_row(student: &str, variant: &LabVariant, answers: &LabAnswers) -> Vec<String> {
+    let mut row = vec![student.to_string(), variant.seed.to_string()];
+    row.extend(variant.values.iter().map(|v| format_number(v.value)));
+    row.extend(answers.answers.values().map(|a| match a {
+        AnswerValue::Number(x) => format_number(*x),
+        AnswerValue::Choice(c) => c.clone(),
+    }));
+    row
+}
+
+/// The shortest decimal that reads back as `x` (the JSON digits).
+fn format_number(x: f64) -> String {
+    serde_json::to_string(&x).unwrap_or_else(|_| x.to_string())
+}
+
+/// Reads the answers of one sheet row (the inverse of [`sheet_row`] for the question
+/// columns): numbers, or `A`/`B` choices.
+pub fn answers_from_row(
+    lab: &Lab,
+    header: &[String],
+    row: &[String],
+) -> BTreeMap<String, AnswerValue> {
+    let mut out = BTreeMap::new();
+    for q in &lab.questions {
+        let Some(i) = header.iter().position(|h| *h == q.id) else {
+            continue;
+        };
+        let Some(cell) = row.get(i) else { continue };
+        let v = match &q.answer {
+            AnswerSpec::Compare { .. } => AnswerValue::Choice(cell.trim().to_string()),
+            _ => match cell.trim().parse::<f64>() {
+                Ok(x) => AnswerValue::Number(x),
+                Err(_) => continue,
+            },
+        };
+        out.insert(q.id.clone(), v);
+    }
+    out
+}
