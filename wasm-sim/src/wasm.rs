@@ -1,13 +1,16 @@
 //! The browser binding (wasm32 only): the same v1 JSON in and out as the CLI and the
 //! server. JavaScript sees `presets()`, `validate(json)`, `run(json, progress)`,
-//! `robots()` and `inspect_urdf(text)` (the built-in robots, and a URDF's link tree for
-//! the base/tip pickers), `ResultView` (plots on a canvas, with a time cursor) and
-//! `Skeleton` (joint points and tool frames of any two chains, for the 3D view).
+//! `robots()`, `inspect_urdf(text)` and `urdf_chain(...)` (the built-in robots, a URDF's
+//! link tree for the base/tip pickers, and the joints of the chain picked from it),
+//! `ResultView` (plots on a canvas, with a time cursor) and `Skeleton` (joint points and
+//! tool frames of any two chains, for the 3D view, and the initial configuration used).
+//! Nothing here panics on what JavaScript passes in: bad input is an error value.
 
 use crate::dynamics::arm::{ArmKinematics, forward_kinematics};
-use crate::dynamics::spatial::{Frame, jvec};
+use crate::dynamics::chain::{ChainData, update_positions};
+use crate::dynamics::spatial::{Frame, jvec, positive_scalar};
 use crate::model::builtin;
-use crate::model::urdf::UrdfRobot;
+use crate::model::urdf::{ChainError, ChainSpec, UrdfRobot};
 use crate::plot::{PlotKind, draw_run, draw_sweep};
 use crate::{Simulation, presets};
 use coopsim_api::{SimResult, SweepResult};
@@ -31,7 +34,7 @@ pub fn presets() -> String {
             })
         })
         .collect();
-    serde_json::to_string(&list).expect("presets serialise")
+    serde_json::to_string(&list).unwrap_or_else(|_| "[]".into())
 }
 
 /// The built-in robots as JSON: `[{name, kind, n, base_link, tip_link, joints, license}]`
@@ -55,13 +58,17 @@ pub fn robots() -> String {
     serde_json::to_string(&out).unwrap_or_else(|_| "[]".into())
 }
 
-/// Reads a URDF document for the page's pickers: `{name, roots, links: [{name, parent,
-/// joint, type}], joints: [{name, type, parent, child}]}`, or `{error}` with the line and
-/// column of a malformed document.
+/// Reads a URDF document for the page's pickers: `{name, roots, links: [{name, parent}],
+/// joints: [{name, type, parent, child, limits}]}`, or `{error, line, column}` for a
+/// malformed document (`line` and `column` are 1-based, null when the problem has no
+/// single place).
 #[wasm_bindgen]
 pub fn inspect_urdf(text: &str) -> String {
     let value = match UrdfRobot::parse(text) {
-        Err(e) => serde_json::json!({ "error": e }),
+        Err(e) => {
+            let (line, column) = error_position(text, &e).unzip();
+            serde_json::json!({ "error": e, "line": line, "column": column })
+        }
         Ok(r) => {
             let links: Vec<serde_json::Value> = r
                 .tree()
@@ -79,6 +86,87 @@ pub fn inspect_urdf(text: &str) -> String {
     value.to_string()
 }
 
+/// Where a URDF error is: the XML parser's position when the document is not well-formed
+/// XML, otherwise the first "line L, column C" (or "line L") the message names.
+fn error_position(text: &str, message: &str) -> Option<(u32, u32)> {
+    let opts = roxmltree::ParsingOptions {
+        allow_dtd: true,
+        ..roxmltree::ParsingOptions::default()
+    };
+    if let Err(e) = roxmltree::Document::parse_with_options(text, opts) {
+        let p = e.pos();
+        return Some((p.row, p.col));
+    }
+    let number = |s: &str| -> Option<u32> {
+        let digits: String = s.chars().take_while(char::is_ascii_digit).collect();
+        digits.parse().ok()
+    };
+    let at = message.find("line ")?;
+    let rest = &message[at + 5..];
+    let line = number(rest)?;
+    let column = rest
+        .find(", column ")
+        .and_then(|c| number(&rest[c + 9..]))
+        .unwrap_or(1);
+    Some((line, column))
+}
+
+/// The chain `base_link` -> `tip_link` of a URDF document with `locked_joints` (a JSON
+/// object `{name: value}`, or empty), as the simulator builds it: `{name, n, joint_names,
+/// joint_types, damping, warnings}`, or `{error, field}` where `field` is the model key
+/// the problem belongs to (`urdf`, `base_link`, `tip_link`, `locked_joints/<name>`). An
+/// empty `base_link` means the URDF's root link.
+#[wasm_bindgen]
+pub fn urdf_chain(text: &str, base_link: &str, tip_link: &str, locked_joints: &str) -> String {
+    let failure = |field: &str, error: String| serde_json::json!({"error": error, "field": field});
+    let locked: std::collections::BTreeMap<String, f64> = if locked_joints.trim().is_empty() {
+        Default::default()
+    } else {
+        match serde_json::from_str(locked_joints) {
+            Ok(map) => map,
+            Err(e) => {
+                return failure(
+                    "locked_joints",
+                    format!("locked joints: expected {{\"joint name\": value, ...}}: {e}"),
+                )
+                .to_string();
+            }
+        }
+    };
+    let robot = match UrdfRobot::parse(text) {
+        Ok(r) => r,
+        Err(e) => return failure("urdf", e).to_string(),
+    };
+    let spec = ChainSpec {
+        base_link: Some(base_link).filter(|b| !b.is_empty()),
+        tip_link,
+        locked_joints: &locked,
+    };
+    let value = match robot.chain(&spec, Frame::IDENTITY, Frame::IDENTITY) {
+        Ok(arm) => {
+            let m = &arm.model;
+            serde_json::json!({
+                "name": robot.name,
+                "n": m.n,
+                "joint_names": m.joint_names,
+                "joint_types": m.joints[..m.n].iter().map(|j| j.kind.as_str()).collect::<Vec<_>>(),
+                "damping": arm.damping.as_slice()[..m.n].to_vec(),
+                "warnings": arm.warnings,
+            })
+        }
+        Err(e) => {
+            let (field, message) = match e {
+                ChainError::Document(m) => ("urdf".to_string(), m),
+                ChainError::BaseLink(m) => ("base_link".to_string(), m),
+                ChainError::TipLink(m) => ("tip_link".to_string(), m),
+                ChainError::LockedJoint(j, m) => (format!("locked_joints/{j}"), m),
+            };
+            failure(&field, message)
+        }
+    };
+    value.to_string()
+}
+
 /// Validates a scenario (structure and the compile-time checks: grasp residual, singular
 /// start, ...). Returns `[]` or `[{field, problem}]` as JSON.
 #[wasm_bindgen]
@@ -90,7 +178,7 @@ pub fn validate(scenario_json: &str) -> String {
             Ok(_) => Vec::new(),
         },
     };
-    serde_json::to_string(&errors).expect("errors serialise")
+    serde_json::to_string(&errors).unwrap_or_else(|_| "[]".into())
 }
 
 /// Runs a scenario and returns the result JSON (`coopsim-result-v1`).
@@ -202,6 +290,22 @@ impl Skeleton {
     /// The initial configuration `[q_1; q_2]` (given, or solved by inverse kinematics).
     pub fn q0(&self) -> Vec<f64> {
         self.sim.x0.q.as_slice()[..self.sim.model.dofs()].to_vec()
+    }
+
+    /// The two arms as compiled, JSON `[{model, n, joint_names, joint_types, q0,
+    /// q0_source}]` (the `arms` of a result): the initial configuration with joint names,
+    /// and whether it was given or solved by inverse kinematics.
+    pub fn arms(&self) -> String {
+        serde_json::to_string(&self.sim.arms).unwrap_or_else(|_| "[]".into())
+    }
+
+    /// The object's pose at t = 0, `[x, y, z, w, qx, qy, qz]` (world, quaternion with
+    /// w >= 0): where `object.pose0` would put it.
+    pub fn object_pose(&self) -> Vec<f64> {
+        let mut data = ChainData::default();
+        update_positions(&self.sim.model, &self.sim.x0.q, &mut data);
+        let (p, q) = (data.object.pos, positive_scalar(data.object.quat()));
+        vec![p.x, p.y, p.z, q.w, q.i, q.j, q.k]
     }
 
     /// For joint positions `q` (n_1 + n_2): per arm its base, the origin of every body
