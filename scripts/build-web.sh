@@ -11,4 +11,7 @@ cargo build -p coopsim-sim --lib --target wasm32-unknown-unknown --profile wasm-
 rm -rf web/pkg
 wasm-bindgen --target web --out-dir web/pkg target/wasm32-unknown-unknown/wasm-release/coopsim_sim.wasm
 web/node_modules/.bin/wasm-opt -O3 --enable-simd web/pkg/coopsim_sim_bg.wasm -o web/pkg/coopsim_sim_bg.wasm
+# The built-in URDF robots' license texts, linked from the page (not inside the module).
+mkdir -p web/pkg/licenses
+cp wasm-sim/src/model/robots/*.LICENSE web/pkg/licenses/
 echo "== web/pkg: $(wc -c < web/pkg/coopsim_sim_bg.wasm) bytes of wasm, $(gzip -9c web/pkg/coopsim_sim_bg.wasm | wc -c) gzipped"

@@ -38,7 +38,8 @@ pub fn presets() -> String {
 }
 
 /// The built-in robots as JSON: `[{name, kind, n, base_link, tip_link, joints, license}]`
-/// (`kind` is `dh` or `urdf`; the URDF ones carry their license text).
+/// (`kind` is `dh` or `urdf`; `license` is where the page serves the URDF's license text,
+/// copied there by `scripts/build-web.sh`, so the module does not carry it).
 #[wasm_bindgen]
 pub fn robots() -> String {
     let mut out = vec![serde_json::json!({
@@ -52,7 +53,7 @@ pub fn robots() -> String {
             "name": b.name, "kind": "urdf", "n": b.ready.len(), "title": title,
             "base_link": b.base_link, "tip_link": b.tip_link,
             "locked_joints": b.locked_joints.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
-            "ready": b.ready, "license": b.license,
+            "ready": b.ready, "license": format!("pkg/licenses/{}", b.license_file),
         }));
     }
     serde_json::to_string(&out).unwrap_or_else(|_| "[]".into())

@@ -455,28 +455,6 @@ pub fn constraint_jacobian(data: &ChainData) -> SMatrix6xChain {
 
 /// A 6 x (n_1 + n_2) matrix (constraint Jacobian).
 pub type SMatrix6xChain = nalgebra::SMatrix<f64, 6, MAX_CHAIN_DOFS>;
-type ChainMat = nalgebra::SMatrix<f64, MAX_CHAIN_DOFS, MAX_CHAIN_DOFS>;
-
-/// `a b` over the first `inner` columns of `a` (nalgebra's gemm summation order).
-fn mul_n<const R: usize, const K: usize, const C: usize>(
-    a: &nalgebra::SMatrix<f64, R, K>,
-    b: &nalgebra::SMatrix<f64, K, C>,
-    rows: usize,
-    inner: usize,
-    cols: usize,
-) -> nalgebra::SMatrix<f64, R, C> {
-    let mut out = nalgebra::SMatrix::<f64, R, C>::zeros();
-    for c in 0..cols {
-        for r in 0..rows {
-            let mut s = a[(r, 0)] * b[(0, c)];
-            for k in 1..inner {
-                s += a[(r, k)] * b[(k, c)];
-            }
-            out[(r, c)] = s;
-        }
-    }
-    out
-}
 
 /// The projection onto the grasp constraint failed: `M` or `J_c M^-1 J_c^T` is singular
 /// (a massless body, or both arms lost rank in a common direction).
@@ -495,29 +473,54 @@ pub fn project(
     /// Newton iterations are stopped once the drift is below this (m / rad).
     const PROJECTION_TOLERANCE: f64 = 1e-14;
     let nt = model.dofs();
+    // With M^-1 block diagonal, the products run over each arm's block only; the sums
+    // are those of the dense 12 x 12 product (its zero blocks add exact zeros), so a
+    // 6 + 6 chain projects to the same bits as before.
     let correct = |data: &ChainData, c: &Vec6| -> Option<ChainVec> {
         let jc = constraint_jacobian(data);
-        let mut minv = ChainMat::zeros();
+        let mut minv = [JMat::zeros(); 2];
         for i in 0..2 {
-            let n = model.arms[i].n;
             let m = mass_matrix(&model.arms[i], &data.kin[i]);
-            let inv = Cholesky::new_n(&m, n).ok()?.solve_matrix(&JMat::identity());
-            let o = model.offset(i);
-            for r in 0..n {
-                for k in 0..n {
-                    minv[(o + r, o + k)] = inv[(r, k)];
+            minv[i] = Cholesky::new_n(&m, model.arms[i].n)
+                .ok()?
+                .solve_matrix(&JMat::identity());
+        }
+        // T = J_c M^-1 (6 x nt) and B = M^-1 J_c^T (nt x 6).
+        let mut t = SMatrix6xChain::zeros();
+        let mut b = SMatrix6xChain::zeros();
+        for i in 0..2 {
+            let (o, n) = (model.offset(i), model.arms[i].n);
+            for r in 0..6 {
+                for col in 0..n {
+                    let mut s = jc[(r, o)] * minv[i][(0, col)];
+                    for k in 1..n {
+                        s += jc[(r, o + k)] * minv[i][(k, col)];
+                    }
+                    t[(r, o + col)] = s;
+                    let mut s = minv[i][(col, 0)] * jc[(r, o)];
+                    for k in 1..n {
+                        s += minv[i][(col, k)] * jc[(r, o + k)];
+                    }
+                    b[(r, o + col)] = s;
                 }
             }
         }
-        let jct = jc.transpose();
-        let s = mul_n(&mul_n(&jc, &minv, 6, nt, nt), &jct, 6, nt, 6);
+        let mut s = Mat6::zeros();
+        for c in 0..6 {
+            for r in 0..6 {
+                let mut v = t[(r, 0)] * jc[(c, 0)];
+                for k in 1..nt {
+                    v += t[(r, k)] * jc[(c, k)];
+                }
+                s[(r, c)] = v;
+            }
+        }
         let lambda = Cholesky::new(&s)?.solve(c);
-        let minv_jct = mul_n(&minv, &jct, nt, nt, 6);
         let mut out = ChainVec::zeros();
         for r in 0..nt {
-            let mut v = minv_jct[(r, 0)] * lambda[0];
+            let mut v = b[(0, r)] * lambda[0];
             for k in 1..6 {
-                v += minv_jct[(r, k)] * lambda[k];
+                v += b[(k, r)] * lambda[k];
             }
             out[r] = -v;
         }

@@ -4,6 +4,7 @@
 
 use crate::model::urdf::UrdfRobot;
 use coopsim_api::RobotSpec;
+use serde::Deserialize;
 use std::sync::OnceLock;
 
 /// The built-in PUMA 560 (roboticstoolbox-python 1.5, `robots/puma560.json`).
@@ -21,7 +22,10 @@ pub fn puma560_spec() -> RobotSpec {
     static SPEC: OnceLock<RobotSpec> = OnceLock::new();
     SPEC.get_or_init(|| {
         // The embedded file is part of the build and parsed by every test.
-        serde_json::from_str(PUMA560_JSON).expect("embedded puma560.json is valid")
+        // Through a JSON value: the same deserializer as inline robots in a scenario.
+        serde_json::from_str::<serde_json::Value>(PUMA560_JSON)
+            .and_then(RobotSpec::deserialize)
+            .expect("embedded puma560.json is valid")
     })
     .clone()
 }
@@ -31,7 +35,8 @@ pub fn puma560_spec() -> RobotSpec {
 pub struct BuiltinUrdf {
     pub name: &'static str,
     pub urdf: &'static str,
-    pub license: &'static str,
+    /// The license file's name in `robots/` (the text: [`PANDA_LICENSE`], [`UR5_LICENSE`]).
+    pub license_file: &'static str,
     pub base_link: &'static str,
     pub tip_link: &'static str,
     pub locked_joints: &'static [(&'static str, f64)],
@@ -45,7 +50,7 @@ pub struct BuiltinUrdf {
 pub const PANDA: BuiltinUrdf = BuiltinUrdf {
     name: "panda",
     urdf: PANDA_URDF,
-    license: PANDA_LICENSE,
+    license_file: "panda.LICENSE",
     base_link: "panda_link0",
     tip_link: "panda_hand",
     locked_joints: &[("panda_finger_joint1", 0.03), ("panda_finger_joint2", 0.03)],
@@ -65,7 +70,7 @@ pub const PANDA: BuiltinUrdf = BuiltinUrdf {
 pub const UR5: BuiltinUrdf = BuiltinUrdf {
     name: "ur5",
     urdf: UR5_URDF,
-    license: UR5_LICENSE,
+    license_file: "ur5.LICENSE",
     base_link: "base_link",
     tip_link: "tool0",
     locked_joints: &[],

@@ -28,8 +28,10 @@ fn base() -> Scenario {
 }
 
 /// An embedded preset file (part of the build; every preset is compiled by the tests).
+/// Read through `parse_scenario`, the one scenario deserializer of the crate (a second
+/// one, from text, would double its code in the browser's module).
 fn scenario(json: &str) -> Scenario {
-    serde_json::from_str(json).expect("embedded preset is a valid scenario")
+    coopsim_api::parse_scenario(json).expect("embedded preset is a valid scenario")
 }
 
 /// The scenario with its arms' q0 replaced by the object's initial pose (rounded to
