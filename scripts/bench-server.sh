@@ -30,7 +30,7 @@ echo "== 1. GET /v1/jobs/{id} under load (2 workers busy)"
 start 2 18181
 ID=$(submit 18181 '{"preset":"consistent","overrides":{"/sim/duration":1}}')
 wait_done 18181 "$ID"
-for _ in 1 2; do submit 18181 '{"preset":"inconsistent_pd","overrides":{"/sim/duration":3000}}' >/dev/null; done
+for _ in 1 2; do submit 18181 '{"preset":"inconsistent_pd","overrides":{"/sim/duration":3000,"/sim/record_dt":1}}' >/dev/null; done
 sleep 0.5
 curl -s http://127.0.0.1:18181/metrics | grep '^coopsim_jobs{status="running"}'
 wrk -t1 -c8 -d10s --latency "http://127.0.0.1:18181/v1/jobs/$ID"
@@ -54,7 +54,7 @@ done; done
 echo "== 3. cancel latency (running job, 1 worker)"
 start 1 18300
 for ROUND in 1 2 3 4 5; do
-  ID=$(submit 18300 '{"preset":"inconsistent_pd","overrides":{"/sim/duration":3000}}')
+  ID=$(submit 18300 '{"preset":"inconsistent_pd","overrides":{"/sim/duration":3000,"/sim/record_dt":1}}')
   until [ "$(status 18300 "$ID")" = running ]; do sleep 0.05; done
   sleep 0.3
   # The stream is open before the cancel is sent; it ends with the final status event.

@@ -2,8 +2,9 @@
 # Runs every test of the project on a fresh machine: installs what is missing
 # (scripts/setup.sh test), then formatting and lints (native and wasm32), the browser
 # page's wasm build, the workspace tests (unit, integration, server over TCP, doc), the
-# wasm binding in Chromium (wasm-bindgen-test) and the end-to-end page test against the
-# real server (screenshot: target/e2e/page.png).
+# wasm binding in Chromium (wasm-bindgen-test), schema-driven API testing of the live
+# server (schemathesis, scripts/schemathesis.sh) and the end-to-end page test against
+# the real server (screenshot: target/e2e/page.png).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -20,6 +21,8 @@ echo "== workspace tests"
 cargo test --workspace --locked
 echo "== wasm binding in Chromium (wasm-bindgen-test)"
 CHROMEDRIVER=/usr/bin/chromedriver cargo test -p coopsim-sim --target wasm32-unknown-unknown --locked --test wasm_binding
+echo "== schema-driven API testing (schemathesis against the live server's /openapi.json)"
+bash scripts/schemathesis.sh target/debug/coopsim
 echo "== end-to-end page test (headless Chromium against coopsim serve)"
 COOPSIM_BIN=target/debug/coopsim node web/e2e.mjs
 echo "== all tests passed"

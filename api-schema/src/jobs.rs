@@ -197,10 +197,28 @@ impl JobStatus {
     }
 }
 
+/// What a job is doing: waiting for a worker, resolving a sweep to its runs,
+/// simulating, or ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum JobPhase {
+    #[default]
+    Queued,
+    /// A sweep is expanded to its runs (and finished runs of an interrupted attempt
+    /// are read back).
+    Resolving,
+    Running,
+    Done,
+}
+
 /// Progress of a job.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Progress {
+    /// What the job is doing (absent in progress stored before phases: `queued`).
+    #[serde(default)]
+    pub phase: JobPhase,
     /// Fraction done, in [0, 1].
     pub fraction: f64,
     /// Simulated time reached [s] (summed over the runs of a sweep).

@@ -587,6 +587,12 @@ impl SimSpec {
     pub fn record_every(&self) -> u64 {
         ((self.record_dt / self.dt).round() as u64).max(1)
     }
+    /// Recorded samples of the run: one every `record_every` steps from t = 0, plus the
+    /// final time when it is not on that grid (valid after [`Scenario::validate`]).
+    pub fn samples(&self) -> u64 {
+        let (steps, every) = (self.steps(), self.record_every());
+        steps / every + 1 + u64::from(!steps.is_multiple_of(every))
+    }
 }
 
 impl ControllerSpec {

@@ -1,12 +1,15 @@
 //! The HTTP API (versioned under `/v1`), documented by the OpenAPI 3.1 document that
-//! utoipa generates from these handlers and the `coopsim-api` types.
+//! utoipa generates from these handlers and the `coopsim-api` types, refined with what
+//! the types cannot say ([`openapi`]: `oneOf` request shapes, real ranges, links).
+
+mod openapi;
 
 use crate::jobs::{ControlError, JobSpec, Limits, Manager, Submission, SubmitError, freeze_sweep};
-use crate::problem::{ApiError, JsonBody};
+use crate::problem::{ApiError, ApiQuery, InRange, JsonBody};
 use crate::store::JobRecord;
 use crate::time::rfc3339;
 use axum::Json;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
@@ -16,12 +19,12 @@ use coopsim_api::{
 };
 use coopsim_sim::plot::{PlotKind, draw_run, draw_sweep};
 use coopsim_sim::{presets, sweep};
+use serde::Deserialize;
 use std::collections::HashMap;
 use std::convert::Infallible;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
 use std::time::Duration;
-use utoipa::OpenApi;
+use utoipa::{IntoParams, OpenApi, ToSchema};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -37,9 +40,10 @@ type ApiResult<T> = Result<T, ApiError>;
 #[openapi(
     info(
         title = "coopsim job service",
-        description = "Long regulation runs and parameter sweeps of two robot arms rigidly holding one object, under the task-space scheme of Caccavale, Chiacchio & Chiaverini (Automatica 2000). Scenarios and results are the same JSON as the coopsim CLI and the browser page. Every error is an RFC 9457 problem (application/problem+json); validation errors name the field as a JSON pointer into the request body.",
+        description = "Long regulation runs and parameter sweeps of two robot arms rigidly holding one object, under the task-space scheme of Caccavale, Chiacchio & Chiaverini (Automatica 2000). Scenarios and results are the same JSON as the coopsim CLI and the browser page. Every error is an RFC 9457 problem (application/problem+json); validation errors name the field as a JSON pointer into the request body. Requests that change jobs must send JSON bodies (Content-Type: application/json) and, from a browser, come from this server's own page or an origin allowed with --cors-origin (else 403).",
         license(name = "MIT OR Apache-2.0")
     ),
+    components(schemas(SweepResult)),
     tags(
         (name = "jobs", description = "Submit, follow, fetch and control jobs"),
         (name = "catalogue", description = "Presets and the scenario schema"),
@@ -48,9 +52,10 @@ type ApiResult<T> = Result<T, ApiError>;
 )]
 struct ApiDoc;
 
-/// The router of all documented routes, with its OpenAPI document.
-pub fn router() -> (axum::Router<AppState>, utoipa::openapi::OpenApi) {
-    OpenApiRouter::with_openapi(ApiDoc::openapi())
+/// The router of all documented routes, with its OpenAPI document (as served at
+/// `/openapi.json`; ranges that depend on the limits are taken from `limits`).
+pub fn router(limits: &Limits) -> (axum::Router<AppState>, serde_json::Value) {
+    let (router, doc) = OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(create_job, list_jobs))
         .routes(routes!(get_job, delete_job))
         .routes(routes!(get_result))
@@ -63,7 +68,10 @@ pub fn router() -> (axum::Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(scenario_schema))
         .routes(routes!(healthz))
         .routes(routes!(metrics))
-        .split_for_parts()
+        .split_for_parts();
+    let mut doc = serde_json::to_value(doc).unwrap_or_default();
+    openapi::refine(&mut doc, limits);
+    (router, doc)
 }
 
 fn links(id: u64) -> JobLinks {
@@ -81,9 +89,7 @@ fn job_view(m: &Manager, rec: JobRecord) -> Job {
     let progress = if rec.status.is_terminal() {
         rec.progress
     } else {
-        m.live_progress(rec.id)
-            .map(|rx| *rx.borrow())
-            .unwrap_or(rec.progress)
+        m.live_progress(rec.id).unwrap_or(rec.progress)
     };
     Job {
         id: rec.id,
@@ -101,24 +107,26 @@ fn job_view(m: &Manager, rec: JobRecord) -> Job {
     }
 }
 
+/// Job ids: 1 ..= `i64::MAX` (SQLite's integer key), as the OpenAPI document says.
+pub const ID_MAX: u64 = i64::MAX as u64;
+
 fn parse_id(s: &str) -> ApiResult<u64> {
     s.parse::<u64>()
         .ok()
-        .filter(|&i| i > 0 && i <= i64::MAX as u64)
+        .filter(|&i| (1..=ID_MAX).contains(&i))
         .ok_or_else(|| {
             ApiError::bad_parameter(
                 "{id}",
-                format!("{s:?} is not a job id (a positive integer)"),
+                format!("{s:?} is not a job id (an integer in [1, {ID_MAX}])"),
             )
         })
 }
 
-/// One job by id. A primary-key lookup takes microseconds, so it runs inline on the
-/// executor: handing it to the blocking pool cost more than the query (and showed in
-/// the p99 latency of `GET /v1/jobs/{id}` with every worker busy).
+/// One job by id, read on the blocking pool (the reader pool of the store means it
+/// does not wait behind a large result being read).
 async fn load(m: &Arc<Manager>, id: u64) -> ApiResult<JobRecord> {
-    m.store
-        .get(id)?
+    m.with_store(move |store| store.get(id))
+        .await?
         .ok_or_else(|| ApiError::not_found(format!("no job {id}")))
 }
 
@@ -126,11 +134,31 @@ fn one(field: impl Into<String>, problem: impl Into<String>) -> ApiError {
     ApiError::validation(ValidationErrors::one(FieldError::new(field, problem)))
 }
 
-const LABEL_MAX: usize = 200;
+/// Longest label [characters].
+pub const LABEL_MAX: usize = 200;
+
+/// The field that sets a run's sample count: `/sim/record_dt` where it is given (an
+/// override or a grid value), else `/sim/duration` where that is given, else the
+/// base's `record_dt`.
+fn samples_field(given: impl Fn(&str) -> Option<String>, default: String) -> String {
+    given("/sim/record_dt")
+        .or_else(|| given("/sim/duration"))
+        .unwrap_or(default)
+}
+
+fn too_many_samples(samples: u64, max: u64, dt_note: &str) -> String {
+    format!(
+        "the run records {samples} samples ({dt_note}), more than the limit of {max}: a larger record_dt or a shorter duration"
+    )
+}
 
 /// Resolves a request to what a worker runs (CPU work: called on a blocking thread).
 fn resolve(req: JobRequest, limits: &Limits) -> ApiResult<Submission> {
-    let (max_runs, max_steps) = (limits.max_sweep_runs, limits.max_job_steps);
+    let (max_runs, max_steps, max_samples) = (
+        limits.max_sweep_runs,
+        limits.max_job_steps,
+        limits.max_run_samples,
+    );
     if let Some(l) = &req.label
         && l.chars().count() > LABEL_MAX
     {
@@ -149,8 +177,38 @@ fn resolve(req: JobRequest, limits: &Limits) -> ApiResult<Submission> {
                 ));
             }
         }
-        let plan = sweep::expand_sweep(&spec, max_runs).map_err(ApiError::validation)?;
-        let steps = plan.total_steps();
+        let plan = sweep::plan_sweep(&spec, max_runs, sweep::Check::Submission)
+            .map_err(ApiError::validation)?;
+        let sizes = plan.sizes();
+        if let Some((run, size)) = sizes
+            .iter()
+            .enumerate()
+            .find_map(|(i, s)| s.filter(|s| s.samples > max_samples).map(|s| (i, s)))
+        {
+            let field = samples_field(
+                |t| {
+                    plan.parameters
+                        .iter()
+                        .any(|p| t.starts_with(p.as_str()))
+                        .then(|| plan.field_of(&spec, run, t))
+                },
+                plan.field_of(&spec, run, "/sim/record_dt"),
+            );
+            let at = plan
+                .values(run)
+                .iter()
+                .map(|v| v.to_string())
+                .collect::<Vec<_>>()
+                .join(", ");
+            return Err(one(
+                field,
+                too_many_samples(size.samples, max_samples, &format!("run {run}, at ({at})")),
+            ));
+        }
+        let steps = sizes
+            .iter()
+            .flatten()
+            .fold(0u64, |a, s| a.saturating_add(s.steps));
         if steps > max_steps {
             return Err(one(
                 "/sweep",
@@ -161,11 +219,11 @@ fn resolve(req: JobRequest, limits: &Limits) -> ApiResult<Submission> {
         }
         let duration = plan.simulated_duration();
         return Ok(Submission {
-            name: plan.name,
+            name: plan.name.clone(),
             label: req.label,
             progress: Progress {
                 simulated_duration: duration,
-                runs_total: plan.runs.len() as u32,
+                runs_total: u32::try_from(plan.len()).unwrap_or(u32::MAX),
                 ..Progress::default()
             },
             spec: JobSpec::Sweep {
@@ -181,12 +239,38 @@ fn resolve(req: JobRequest, limits: &Limits) -> ApiResult<Submission> {
         "",
     )
     .map_err(ApiError::validation)?;
-    let steps = r.scenario.sim.steps();
+    let field_of = |target: &str| sweep::base_field("", inline, req.overrides.as_ref(), target);
+    let given = |target: &str| {
+        let set = inline
+            || req
+                .overrides
+                .iter()
+                .flat_map(|o| o.keys())
+                .any(|k| target.starts_with(k.as_str()));
+        set.then(|| field_of(target))
+    };
+    let sim = &r.scenario.sim;
+    let samples = sim.samples();
+    if samples > max_samples {
+        let field = if inline {
+            field_of("/sim/record_dt")
+        } else {
+            samples_field(given, field_of("/sim/record_dt"))
+        };
+        let note = format!(
+            "duration {} s / record_dt {} s + 1",
+            sim.duration, sim.record_dt
+        );
+        return Err(one(field, too_many_samples(samples, max_samples, &note)));
+    }
+    let steps = sim.steps();
     if steps > max_steps {
         let field = if inline {
-            "/scenario/sim/duration"
+            field_of("/sim/duration")
         } else {
-            "/preset"
+            given("/sim/duration")
+                .or_else(|| given("/sim/dt"))
+                .unwrap_or_else(|| "/preset".into())
         };
         return Err(one(
             field,
@@ -214,12 +298,15 @@ fn resolve(req: JobRequest, limits: &Limits) -> ApiResult<Submission> {
     post, path = "/v1/jobs", tag = "jobs",
     request_body(content = JobRequest, description = "Exactly one of `scenario`, `preset` (+ `overrides`) or `sweep`."),
     responses(
-        (status = 202, description = "Queued; `Location` names the job", body = Job),
+        (status = 202, description = "Queued; `Location` names the job", body = Job,
+            headers(("Location" = String, description = "The job's URL"))),
         (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A cross-origin request from a page not allowed with --cors-origin", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON (no Content-Type, or another one)", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid request; `errors` names each field", body = Problem, content_type = "application/problem+json"),
-        (status = 429, description = "Queue full; see `Retry-After`", body = Problem, content_type = "application/problem+json"),
+        (status = 429, description = "Queue full; see `Retry-After`", body = Problem, content_type = "application/problem+json",
+            headers(("Retry-After" = u64, description = "Seconds until a queue slot is likely free"))),
         (status = 503, description = "Shutting down or storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
@@ -232,16 +319,11 @@ async fn create_job(
         return Err(ApiError::unavailable("the server is shutting down"));
     }
     let limits = m.limits.clone();
-    let sub = tokio::task::spawn_blocking(move || resolve(req, &limits))
+    let sub = m
+        .validate(move || resolve(req, &limits))
         .await
-        .map_err(|e| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "internal",
-                "Internal error",
-                e.to_string(),
-            )
-        })??;
+        .map_err(ApiError::internal)??;
+    m.metrics.compiles.inc();
     let rec = m.submit(sub).await.map_err(|e| match e {
         SubmitError::QueueFull { retry_after_s } => {
             let mut e = ApiError::new(
@@ -260,76 +342,45 @@ async fn create_job(
         SubmitError::Store(e) => e.into(),
     })?;
     let job = job_view(&m, rec);
+    let location = HeaderValue::from_str(&job.links.self_)
+        .map_err(|e| ApiError::internal(format!("job URL: {e}")))?;
     let mut r = (StatusCode::ACCEPTED, Json(&job)).into_response();
-    r.headers_mut().insert(
-        header::LOCATION,
-        HeaderValue::from_str(&job.links.self_).expect("ascii"),
-    );
+    r.headers_mut().insert(header::LOCATION, location);
     Ok(r)
 }
 
-const PAGE_MAX: u32 = 500;
+/// Query of `GET /v1/jobs`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+struct ListQuery {
+    /// Only jobs with this status.
+    status: Option<JobStatus>,
+    /// Page size (default 50).
+    #[param(value_type = Option<u32>, minimum = 1, maximum = 500)]
+    limit: Option<InRange<1, 500>>,
+    /// Jobs to skip (default 0).
+    #[param(value_type = Option<u64>, minimum = 0, maximum = 9223372036854775807_u64)]
+    offset: Option<InRange<0, { i64::MAX as u64 }>>,
+}
 
 /// List jobs, newest first.
 #[utoipa::path(
     get, path = "/v1/jobs", tag = "jobs",
-    params(
-        ("status" = Option<JobStatus>, Query, description = "Only jobs with this status"),
-        ("limit" = Option<u32>, Query, description = "Page size, 1..=500 (default 50)"),
-        ("offset" = Option<u64>, Query, description = "Jobs to skip (default 0)"),
-    ),
+    params(ListQuery),
     responses(
         (status = 200, description = "A page of jobs", body = JobList),
-        (status = 400, description = "Bad query parameter", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Bad or unknown query parameter (named in `errors`)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 async fn list_jobs(
     State(s): State<AppState>,
-    Query(q): Query<HashMap<String, String>>,
+    ApiQuery(q): ApiQuery<ListQuery>,
 ) -> ApiResult<Json<JobList>> {
-    let mut status = None;
-    let mut limit = 50u32;
-    let mut offset = 0u64;
-    for (k, v) in &q {
-        match k.as_str() {
-            "status" => {
-                status = Some(JobStatus::parse(v).ok_or_else(|| {
-                    ApiError::bad_parameter(
-                        "?status",
-                        format!(
-                            "{v:?} is not one of queued, running, succeeded, failed, cancelled"
-                        ),
-                    )
-                })?)
-            }
-            "limit" => {
-                limit = v
-                    .parse()
-                    .ok()
-                    .filter(|l| (1..=PAGE_MAX).contains(l))
-                    .ok_or_else(|| {
-                        ApiError::bad_parameter(
-                            "?limit",
-                            format!("must be an integer in [1, {PAGE_MAX}], got {v:?}"),
-                        )
-                    })?
-            }
-            "offset" => {
-                offset = v.parse().ok().ok_or_else(|| {
-                    ApiError::bad_parameter(
-                        "?offset",
-                        format!("must be a non-negative integer, got {v:?}"),
-                    )
-                })?
-            }
-            other => {
-                return Err(ApiError::bad_parameter(
-                    &format!("?{other}"),
-                    "unknown query parameter (known: status, limit, offset)",
-                ));
-            }
-        }
-    }
+    let limit = q.limit.map_or(50, |l| l.0 as u32);
+    let offset = q.offset.map_or(0, |o| o.0);
+    let status = q.status;
     let (rows, total) = s
         .manager
         .with_store(move |store| store.list(status, limit, offset))
@@ -345,11 +396,12 @@ async fn list_jobs(
 /// A job's status, progress and timestamps.
 #[utoipa::path(
     get, path = "/v1/jobs/{id}", tag = "jobs",
-    params(("id" = u64, Path, description = "Job id")),
+    params(("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64)),
     responses(
         (status = 200, description = "The job", body = Job),
         (status = 400, description = "Bad id", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Job>> {
@@ -360,10 +412,13 @@ async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult
 /// Delete a job and its result (a job that has not ended is cancelled first).
 #[utoipa::path(
     delete, path = "/v1/jobs/{id}", tag = "jobs",
-    params(("id" = u64, Path, description = "Job id")),
+    params(("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64)),
     responses(
         (status = 204, description = "Deleted"),
+        (status = 400, description = "Bad id", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A cross-origin request from a page not allowed with --cors-origin", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 async fn delete_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<StatusCode> {
@@ -382,19 +437,35 @@ fn control_error(id: u64) -> impl Fn(ControlError) -> ApiError {
     }
 }
 
-/// Cancel a job: a queued job at once, a running one within 100 ms.
+/// The body of `POST /v1/jobs/{id}/cancel`: an empty JSON object. It is required so
+/// that a cancel needs a JSON request, which a cross-site page cannot send without a
+/// CORS preflight (a bodiless or form POST can be sent by any page a user visits).
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CancelRequest {}
+
+/// Cancel a job: a queued job at once, a running one within 100 ms. The body is `{}`
+/// with `Content-Type: application/json`.
 #[utoipa::path(
     post, path = "/v1/jobs/{id}/cancel", tag = "jobs",
-    params(("id" = u64, Path, description = "Job id")),
+    params(("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64)),
+    request_body(content = CancelRequest, description = "`{}`"),
     responses(
         (status = 202, description = "Cancellation requested (or done); the job as it is now", body = Job),
+        (status = 400, description = "Bad id or malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A cross-origin request from a page not allowed with --cors-origin", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "The job has already ended", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON (no Content-Type, or another one)", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "The body is not `{}`", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 async fn cancel_job(
     State(s): State<AppState>,
     Path(id): Path<String>,
+    JsonBody(CancelRequest {}): JsonBody<CancelRequest>,
 ) -> ApiResult<(StatusCode, Json<Job>)> {
     let id = parse_id(&id)?;
     let rec = s.manager.cancel(id).await.map_err(control_error(id))?;
@@ -418,58 +489,56 @@ async fn finished_result(s: &AppState, id: u64) -> ApiResult<(JobRecord, String)
     Ok((rec, text))
 }
 
+/// Query of `GET /v1/jobs/{id}/result`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+struct ResultQuery {
+    /// Runs: `false` leaves out the time series (default `true`).
+    series: Option<bool>,
+}
+
 /// The result: a run's result (`coopsim-result-v1`, as `coopsim run` prints it) or a
 /// sweep's table (`coopsim-sweep-v1`).
 #[utoipa::path(
     get, path = "/v1/jobs/{id}/result", tag = "jobs",
     params(
-        ("id" = u64, Path, description = "Job id"),
-        ("series" = Option<bool>, Query, description = "Runs: `false` leaves out the time series"),
+        ("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64),
+        ResultQuery,
     ),
     responses(
-        (status = 200, description = "The result", body = SimResult),
+        (status = 200, description = "The result: a run's (`coopsim-result-v1`) or a sweep's (`coopsim-sweep-v1`)", body = SimResult),
+        (status = 400, description = "Bad id or query parameter", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "Not finished, failed or cancelled", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 async fn get_result(
     State(s): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<HashMap<String, String>>,
+    ApiQuery(q): ApiQuery<ResultQuery>,
 ) -> ApiResult<Response> {
     let id = parse_id(&id)?;
-    let mut series = true;
-    for (k, v) in &q {
-        match (k.as_str(), v.as_str()) {
-            ("series", "true") => series = true,
-            ("series", "false") => series = false,
-            ("series", _) => {
-                return Err(ApiError::bad_parameter(
-                    "?series",
-                    format!("must be true or false, got {v:?}"),
-                ));
-            }
-            (other, _) => {
-                return Err(ApiError::bad_parameter(
-                    &format!("?{other}"),
-                    "unknown query parameter (known: series)",
-                ));
-            }
-        }
-    }
+    let series = q.series.unwrap_or(true);
     let (rec, mut text) = finished_result(&s, id).await?;
     if !series && rec.kind == JobKind::Run {
-        let mut r: SimResult = serde_json::from_str(&text)
-            .map_err(|e| ApiError::unavailable(format!("stored result unreadable: {e}")))?;
-        r.series.clear();
-        text = serde_json::to_string(&r).expect("a result serialises");
+        // Parsing a large stored result is CPU work: off the executor.
+        text = tokio::task::spawn_blocking(move || -> ApiResult<String> {
+            let mut r: SimResult = serde_json::from_str(&text)
+                .map_err(|e| ApiError::unavailable(format!("stored result unreadable: {e}")))?;
+            r.series.clear();
+            serde_json::to_string(&r).map_err(|e| ApiError::internal(e.to_string()))
+        })
+        .await
+        .map_err(|e| ApiError::internal(e.to_string()))??;
     }
     Ok(([(header::CONTENT_TYPE, "application/json")], text).into_response())
 }
 
 /// Shortest round-trip decimal (the same digits as the JSON result).
 fn csv_f(v: f64) -> String {
-    serde_json::to_string(&v).expect("a float serialises")
+    serde_json::to_string(&v).unwrap_or_default()
 }
 
 /// Column names of a joint-space series: `{prefix}{arm}_{joint}` (1-based) when the
@@ -487,25 +556,41 @@ fn joint_columns(r: &SimResult, prefix: &str) -> Vec<String> {
     }
 }
 
-fn run_csv(r: &SimResult) -> String {
-    let mut out = String::from("t");
-    for c in joint_columns(r, "q") {
-        out.push(',');
-        out.push_str(&c);
-    }
+type CsvResult = Result<String, String>;
+
+fn csv_text(w: csv::Writer<Vec<u8>>) -> CsvResult {
+    let bytes = w.into_inner().map_err(|e| e.to_string())?;
+    String::from_utf8(bytes).map_err(|e| e.to_string())
+}
+
+/// A run's series as CSV (RFC 4180, written by the `csv` crate).
+pub fn run_csv(r: &SimResult) -> CsvResult {
+    let mut w = csv::Writer::from_writer(Vec::with_capacity(r.series.len() * 512));
+    let mut head = vec!["t".to_string()];
+    head.extend(joint_columns(r, "q"));
     for what in ["h_int", "h_ext"] {
         for c in ["fx", "fy", "fz", "mx", "my", "mz"] {
-            out.push_str(&format!(",{what}_{c}"));
+            head.push(format!("{what}_{c}"));
         }
     }
-    out.push_str(",abs_pos_err_norm,abs_ori_err_angle,rel_pos_err_norm,rel_ori_err_angle,lyapunov,drift_position,drift_orientation");
-    for c in joint_columns(r, "tau") {
-        out.push(',');
-        out.push_str(&c);
-    }
-    out.push('\n');
+    head.extend(
+        [
+            "abs_pos_err_norm",
+            "abs_ori_err_angle",
+            "rel_pos_err_norm",
+            "rel_ori_err_angle",
+            "lyapunov",
+            "drift_position",
+            "drift_orientation",
+        ]
+        .map(String::from),
+    );
+    head.extend(joint_columns(r, "tau"));
+    w.write_record(&head).map_err(|e| e.to_string())?;
+    let mut row = Vec::with_capacity(head.len());
     for x in &r.series {
-        let mut row = vec![csv_f(x.t)];
+        row.clear();
+        row.push(csv_f(x.t));
         row.extend(x.q.iter().map(|&v| csv_f(v)));
         row.extend(x.h_int.iter().map(|&v| csv_f(v)));
         row.extend(x.h_ext.iter().map(|&v| csv_f(v)));
@@ -521,38 +606,31 @@ fn run_csv(r: &SimResult) -> String {
             row.push(csv_f(v));
         }
         row.extend(x.tau.iter().map(|&v| csv_f(v)));
-        out.push_str(&row.join(","));
-        out.push('\n');
+        w.write_record(&row).map_err(|e| e.to_string())?;
     }
-    out
+    csv_text(w)
 }
 
-fn csv_cell(v: &serde_json::Value) -> String {
-    let s = match v {
+/// A JSON value as a CSV cell: strings as they are, anything else as JSON.
+fn cell(v: &serde_json::Value) -> String {
+    match v {
         serde_json::Value::String(s) => s.clone(),
         other => other.to_string(),
-    };
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s
     }
 }
 
-fn sweep_csv(r: &SweepResult) -> String {
+/// A sweep's table as CSV: index, status, the parameters, the summary columns, error.
+pub fn sweep_csv(r: &SweepResult) -> CsvResult {
     let columns = sweep::column_names(r);
+    let mut w = csv::Writer::from_writer(Vec::with_capacity(r.rows.len() * 512));
     let mut head = vec!["index".to_string(), "status".to_string()];
-    head.extend(
-        r.parameters
-            .iter()
-            .map(|p| csv_cell(&serde_json::Value::String(p.clone()))),
-    );
+    head.extend(r.parameters.iter().cloned());
     head.extend(columns.iter().cloned());
     head.push("error".into());
-    let mut out = head.join(",") + "\n";
+    w.write_record(&head).map_err(|e| e.to_string())?;
     for row in &r.rows {
         let mut cells = vec![row.index.to_string(), row.status.as_str().to_string()];
-        cells.extend(row.values.iter().map(csv_cell));
+        cells.extend(row.values.iter().map(cell));
         let vals: HashMap<String, f64> = row
             .summary
             .as_ref()
@@ -563,39 +641,35 @@ fn sweep_csv(r: &SweepResult) -> String {
                 .iter()
                 .map(|c| vals.get(c).map(|&v| csv_f(v)).unwrap_or_default()),
         );
-        cells.push(
-            row.error
-                .as_ref()
-                .map(|e| csv_cell(&serde_json::Value::String(e.clone())))
-                .unwrap_or_default(),
-        );
-        out.push_str(&cells.join(","));
-        out.push('\n');
+        cells.push(row.error.clone().unwrap_or_default());
+        w.write_record(&cells).map_err(|e| e.to_string())?;
     }
-    out
+    csv_text(w)
 }
 
 /// The time series of a run as CSV (one row per recorded sample), or a sweep's table.
 #[utoipa::path(
     get, path = "/v1/jobs/{id}/series.csv", tag = "jobs",
-    params(("id" = u64, Path, description = "Job id")),
+    params(("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64)),
     responses(
-        (status = 200, description = "CSV with a header row", body = String, content_type = "text/csv"),
+        (status = 200, description = "CSV (RFC 4180) with a header row", body = String, content_type = "text/csv"),
+        (status = 400, description = "Bad id", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "Not finished", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 async fn get_series_csv(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
     let id = parse_id(&id)?;
     let (rec, text) = finished_result(&s, id).await?;
     let csv = tokio::task::spawn_blocking(move || -> Result<String, String> {
-        Ok(match rec.kind {
+        match rec.kind {
             JobKind::Run => run_csv(&serde_json::from_str(&text).map_err(|e| e.to_string())?),
             JobKind::Sweep => sweep_csv(&serde_json::from_str(&text).map_err(|e| e.to_string())?),
-        })
+        }
     })
     .await
-    .map_err(|e| ApiError::unavailable(e.to_string()))?
+    .map_err(|e| ApiError::internal(e.to_string()))?
     .map_err(|e| ApiError::unavailable(format!("stored result unreadable: {e}")))?;
     Ok((
         [
@@ -610,20 +684,21 @@ async fn get_series_csv(State(s): State<AppState>, Path(id): Path<String>) -> Ap
         .into_response())
 }
 
-fn size_param(q: &HashMap<String, String>, name: &str, default: u32) -> ApiResult<u32> {
-    match q.get(name) {
-        None => Ok(default),
-        Some(v) => v
-            .parse()
-            .ok()
-            .filter(|x| (200..=4000).contains(x))
-            .ok_or_else(|| {
-                ApiError::bad_parameter(
-                    &format!("?{name}"),
-                    format!("must be an integer in [200, 4000], got {v:?}"),
-                )
-            }),
-    }
+/// Query of the plot route.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+struct PlotQuery {
+    /// Pixels (default 800).
+    #[param(value_type = Option<u32>, minimum = 200, maximum = 4000)]
+    width: Option<InRange<200, 4000>>,
+    /// Pixels (default 600).
+    #[param(value_type = Option<u32>, minimum = 200, maximum = 4000)]
+    height: Option<InRange<200, 4000>>,
+    /// Sweeps: index of the swept parameter on the x axis (default 0; an index the
+    /// sweep does not have is a plot that does not exist: 404).
+    #[param(value_type = Option<u32>, minimum = 0, maximum = 4294967295_u64)]
+    parameter: Option<InRange<0, { u32::MAX as u64 }>>,
 }
 
 /// A plot as SVG: for runs `abs-errors`, `rel-errors`, `internal-forces` or `lyapunov`;
@@ -631,36 +706,29 @@ fn size_param(q: &HashMap<String, String>, name: &str, default: u32) -> ApiResul
 #[utoipa::path(
     get, path = "/v1/jobs/{id}/plots/{file}", tag = "jobs",
     params(
-        ("id" = u64, Path, description = "Job id"),
+        ("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64),
         ("file" = String, Path, description = "`abs-errors.svg`, `rel-errors.svg`, `internal-forces.svg`, `lyapunov.svg`; for sweeps `<column>.svg`"),
-        ("width" = Option<u32>, Query, description = "Pixels, 200..=4000 (default 800)"),
-        ("height" = Option<u32>, Query, description = "Pixels, 200..=4000 (default 600)"),
-        ("parameter" = Option<usize>, Query, description = "Sweeps: index of the swept parameter on the x axis (default 0)"),
+        PlotQuery,
     ),
     responses(
         (status = 200, description = "SVG image", body = String, content_type = "image/svg+xml"),
+        (status = 400, description = "Bad id or query parameter", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job or plot", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "Not finished", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 async fn get_plot(
     State(s): State<AppState>,
     Path((id, file)): Path<(String, String)>,
-    Query(q): Query<HashMap<String, String>>,
+    ApiQuery(q): ApiQuery<PlotQuery>,
 ) -> ApiResult<Response> {
     let id = parse_id(&id)?;
-    for k in q.keys() {
-        if !["width", "height", "parameter"].contains(&k.as_str()) {
-            return Err(ApiError::bad_parameter(
-                &format!("?{k}"),
-                "unknown query parameter (known: width, height, parameter)",
-            ));
-        }
-    }
     let (w, h) = (
-        size_param(&q, "width", 800)?,
-        size_param(&q, "height", 600)?,
+        q.width.map_or(800, |v| v.0 as u32),
+        q.height.map_or(600, |v| v.0 as u32),
     );
+    let param = q.parameter.map_or(0, |p| p.0 as usize);
     let name = file
         .strip_suffix(".svg")
         .ok_or_else(|| {
@@ -670,15 +738,6 @@ async fn get_plot(
         })?
         .to_string();
     let (rec, text) = finished_result(&s, id).await?;
-    let param = match q.get("parameter") {
-        None => 0,
-        Some(v) => v.parse::<usize>().map_err(|_| {
-            ApiError::bad_parameter(
-                "?parameter",
-                format!("must be a non-negative integer, got {v:?}"),
-            )
-        })?,
-    };
     let svg = tokio::task::spawn_blocking(move || -> ApiResult<String> {
         let mut svg = String::new();
         {
@@ -690,36 +749,46 @@ async fn get_plot(
                         ApiError::not_found(format!("no plot {name:?}; runs have abs-errors, rel-errors, internal-forces, lyapunov"))
                     })?;
                     let r: SimResult = serde_json::from_str(&text).map_err(|e| ApiError::unavailable(e.to_string()))?;
-                    draw_run(&area, &r, kind, None).map_err(|e| ApiError::unavailable(format!("plotting failed: {e}")))?;
+                    draw_run(&area, &r, kind, None).map_err(|e| ApiError::internal(format!("plotting failed: {e}")))?;
                 }
                 JobKind::Sweep => {
                     let r: SweepResult = serde_json::from_str(&text).map_err(|e| ApiError::unavailable(e.to_string()))?;
                     if param >= r.parameters.len() {
-                        return Err(ApiError::bad_parameter("?parameter", format!("the sweep has {} parameters", r.parameters.len())));
+                        return Err(ApiError::not_found(format!("no plot against parameter {param}: the sweep has {} parameters (0 ..= {})", r.parameters.len(), r.parameters.len().saturating_sub(1))));
                     }
                     let known = sweep::column_names(&r);
                     if !known.contains(&name) {
                         return Err(ApiError::not_found(format!("no sweep column {name:?}; known: {}", known.join(", "))));
                     }
-                    draw_sweep(&area, &r, param, &name).map_err(|e| ApiError::unavailable(format!("plotting failed: {e}")))?;
+                    draw_sweep(&area, &r, param, &name).map_err(|e| ApiError::internal(format!("plotting failed: {e}")))?;
                 }
             }
         }
         Ok(svg)
     })
     .await
-    .map_err(|e| ApiError::unavailable(e.to_string()))??;
+    .map_err(|e| ApiError::internal(e.to_string()))??;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
 }
 
+fn event(kind: &str, data: &impl serde::Serialize) -> Event {
+    let e = Event::default().event(kind);
+    match serde_json::to_string(data) {
+        Ok(text) => e.data(text),
+        Err(err) => e.data(format!("{{\"error\": {:?}}}", err.to_string())),
+    }
+}
+
 /// Server-Sent Events: `progress` events (data: Progress JSON) while the job runs, then
-/// one `status` event (data: the Job) when it has ended.
+/// one `status` event (data: the Job) when it has ended, however it ended.
 #[utoipa::path(
     get, path = "/v1/jobs/{id}/events", tag = "jobs",
-    params(("id" = u64, Path, description = "Job id")),
+    params(("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64)),
     responses(
         (status = 200, description = "An event stream", body = String, content_type = "text/event-stream"),
+        (status = 400, description = "Bad id", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 async fn job_events(
@@ -727,13 +796,11 @@ async fn job_events(
     Path(id): Path<String>,
 ) -> ApiResult<Sse<impl futures_util::Stream<Item = Result<Event, Infallible>>>> {
     let id = parse_id(&id)?;
-    let rec = load(&s.manager, id).await?;
     let m = s.manager.clone();
-    let rx = if rec.status.is_terminal() {
-        None
-    } else {
-        m.live_progress(id)
-    };
+    // Subscribe before reading the record: an end published in between is not missed.
+    let rx = m.follow(id);
+    let rec = load(&m, id).await?;
+    let rx = if rec.status.is_terminal() { None } else { rx };
     let first = job_view(&m, rec);
     enum Phase {
         Start(Box<Job>),
@@ -744,38 +811,36 @@ async fn job_events(
     let stream = futures_util::stream::unfold(
         (Phase::Start(Box::new(first)), rx, shutdown, m),
         move |(phase, mut rx, mut shutdown, m)| async move {
-            let status_event = |job: &Job| {
-                Event::default()
-                    .event("status")
-                    .json_data(job)
-                    .expect("a job serialises")
-            };
             match phase {
                 Phase::Done => None,
                 Phase::Start(job) => {
                     if job.status.is_terminal() || rx.is_none() {
-                        let ev = status_event(&job);
+                        let ev = event("status", &*job);
                         return Some((Ok(ev), (Phase::Done, rx, shutdown, m)));
                     }
-                    let ev = Event::default()
-                        .event("progress")
-                        .json_data(job.progress)
-                        .expect("progress serialises");
+                    let ev = event("progress", &job.progress);
                     Some((Ok(ev), (Phase::Follow, rx, shutdown, m)))
                 }
                 Phase::Follow => {
-                    let r = rx.as_mut().expect("following a live job");
+                    let r = rx.as_mut()?;
                     tokio::select! {
                         changed = r.changed() => {
-                            if changed.is_ok() {
-                                let p = *r.borrow_and_update();
-                                let ev = Event::default().event("progress").json_data(p).expect("progress serialises");
-                                Some((Ok(ev), (Phase::Follow, rx, shutdown, m)))
-                            } else {
-                                // The job ended: its final status is in the store.
-                                let rec = m.with_store(move |store| store.get(id)).await.ok()??;
-                                let job = job_view(&m, rec);
-                                Some((Ok(status_event(&job)), (Phase::Done, None, shutdown, m)))
+                            let state = changed.is_ok().then(|| r.borrow_and_update().clone());
+                            match state {
+                                Some(st) => match st.end {
+                                    Some(rec) => {
+                                        let job = job_view(&m, (*rec).clone());
+                                        Some((Ok(event("status", &job)), (Phase::Done, None, shutdown, m)))
+                                    }
+                                    None => Some((Ok(event("progress", &st.progress)), (Phase::Follow, rx, shutdown, m))),
+                                },
+                                None => {
+                                    // Dropped without an end: the job was deleted (or the
+                                    // server stops). Its final status if it still exists.
+                                    let rec = m.with_store(move |store| store.get(id)).await.ok()??;
+                                    let job = job_view(&m, rec);
+                                    Some((Ok(event("status", &job)), (Phase::Done, None, shutdown, m)))
+                                }
                             }
                         }
                         _ = shutdown.changed() => None,
@@ -805,7 +870,7 @@ async fn list_presets() -> Json<Vec<PresetInfo>> {
 /// One preset with its full scenario (a starting point for your own).
 #[utoipa::path(
     get, path = "/v1/presets/{name}", tag = "catalogue",
-    params(("name" = String, Path, description = "Preset name")),
+    params(("name" = String, Path, description = "Preset name (see `GET /v1/presets`)")),
     responses(
         (status = 200, description = "The preset and its scenario", body = PresetDetail),
         (status = 404, description = "No such preset", body = Problem, content_type = "application/problem+json"),
@@ -826,18 +891,15 @@ async fn get_preset(Path(name): Path<String>) -> ApiResult<Json<PresetDetail>> {
 
 /// The JSON Schema (2020-12) of scenario format v1.
 pub fn scenario_json_schema() -> serde_json::Value {
-    use utoipa::{PartialSchema, ToSchema};
+    use utoipa::PartialSchema;
     let mut deps = Vec::new();
     <coopsim_api::Scenario as ToSchema>::schemas(&mut deps);
     let mut defs = serde_json::Map::new();
     for (name, schema) in deps {
-        defs.insert(
-            name,
-            serde_json::to_value(schema).expect("a schema serialises"),
-        );
+        defs.insert(name, serde_json::to_value(schema).unwrap_or_default());
     }
     let mut root = serde_json::to_value(<coopsim_api::Scenario as PartialSchema>::schema())
-        .expect("a schema serialises");
+        .unwrap_or_default();
     fn rewrite(v: &mut serde_json::Value) {
         match v {
             serde_json::Value::Object(map) => {
@@ -868,7 +930,7 @@ pub fn scenario_json_schema() -> serde_json::Value {
 }
 
 /// The JSON Schema of scenario format v1 (for editors and client generators).
-#[utoipa::path(get, path = "/v1/schema/scenario", tag = "catalogue", responses((status = 200, description = "JSON Schema 2020-12", body = Object)))]
+#[utoipa::path(get, path = "/v1/schema/scenario", tag = "catalogue", responses((status = 200, description = "JSON Schema 2020-12", body = Object, content_type = "application/schema+json")))]
 async fn scenario_schema() -> Response {
     let mut r = Json(scenario_json_schema()).into_response();
     r.headers_mut().insert(
@@ -891,70 +953,17 @@ async fn healthz(State(s): State<AppState>) -> ApiResult<Json<serde_json::Value>
 }
 
 /// Prometheus metrics: jobs by status, simulated seconds, steps and steps per second.
-#[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, description = "Prometheus text format 0.0.4", body = String, content_type = "text/plain")))]
+#[utoipa::path(get, path = "/metrics", tag = "operations", responses(
+    (status = 200, description = "Prometheus text format 0.0.4", body = String, content_type = "text/plain"),
+    (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
+))]
 async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
     let counts = s.manager.with_store(|store| store.counts()).await?;
-    let m = &s.manager.metrics;
-    let steps = m.steps_total.load(Ordering::Relaxed);
-    let busy = m.busy_us_total.load(Ordering::Relaxed) as f64 * 1e-6;
-    let mut out = String::new();
-    out.push_str("# HELP coopsim_jobs Stored jobs by status.\n# TYPE coopsim_jobs gauge\n");
-    for (st, n) in counts {
-        out.push_str(&format!("coopsim_jobs{{status=\"{}\"}} {n}\n", st.as_str()));
-    }
-    let lines = [
-        (
-            "coopsim_queue_length",
-            "gauge",
-            "Jobs waiting for a worker.",
-            s.manager.queue_len() as f64,
-        ),
-        (
-            "coopsim_workers",
-            "gauge",
-            "Simulations that can run at once.",
-            s.manager.limits.workers as f64,
-        ),
-        (
-            "coopsim_runs_total",
-            "counter",
-            "Simulation runs completed since start.",
-            m.runs_total.load(Ordering::Relaxed) as f64,
-        ),
-        (
-            "coopsim_simulated_seconds_total",
-            "counter",
-            "Simulated time of completed runs since start.",
-            m.simulated_us_total.load(Ordering::Relaxed) as f64 * 1e-6,
-        ),
-        (
-            "coopsim_steps_total",
-            "counter",
-            "Integration steps of completed runs since start.",
-            steps as f64,
-        ),
-        (
-            "coopsim_busy_seconds_total",
-            "counter",
-            "Worker wall time spent simulating since start.",
-            busy,
-        ),
-        (
-            "coopsim_steps_per_second",
-            "gauge",
-            "Integration steps per second of worker time (one worker's throughput).",
-            if busy > 0.0 { steps as f64 / busy } else { 0.0 },
-        ),
-    ];
-    for (name, kind, help, v) in lines {
-        out.push_str(&format!(
-            "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {v}\n"
-        ));
-    }
-    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response())
+    let text = s.manager.metrics.render(&counts, s.manager.queue_len());
+    Ok(([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], text).into_response())
 }
 
-/// 404 for unknown API routes.
+/// 404 for unknown routes.
 pub async fn api_not_found(uri: axum::http::Uri) -> ApiError {
     ApiError::not_found(format!("no route {}", uri.path()))
 }

@@ -98,9 +98,23 @@ struct ServeArgs {
     /// Jobs kept in the database; beyond it the oldest finished ones are deleted.
     #[arg(long, env = "COOPSIM_MAX_STORED_JOBS", default_value_t = 10_000)]
     max_stored_jobs: u64,
-    /// Recorded samples allowed per run (its whole result is stored).
+    /// Recorded samples allowed per run (its whole result is stored): checked at
+    /// submission (422) and again before the run.
     #[arg(long, env = "COOPSIM_MAX_RUN_SAMPLES", default_value_t = 100_000)]
     max_run_samples: u64,
+    /// Starts allowed per job: a job whose every attempt was cut short (a crash or a
+    /// shutdown during the run) ends failed ("gave up after N attempts").
+    #[arg(long, env = "COOPSIM_MAX_ATTEMPTS", default_value_t = 3)]
+    max_attempts: u32,
+    /// An origin (scheme://host[:port]) whose pages may call the API, besides this
+    /// server's own page; repeat, or separate with commas. Default: none.
+    #[arg(
+        long = "cors-origin",
+        env = "COOPSIM_CORS_ORIGIN",
+        value_delimiter = ',',
+        value_name = "ORIGIN"
+    )]
+    cors_origins: Vec<String>,
     /// Directory of the browser page (default: web/ of the source tree when built).
     #[arg(long, env = "COOPSIM_WEB_DIR")]
     web_dir: Option<PathBuf>,
@@ -125,6 +139,14 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
     if args.max_sweep_runs == 0 {
         return Err(bad("max-sweep-runs", "must be at least 1"));
     }
+    if args.max_attempts == 0 {
+        return Err(bad("max-attempts", "must be at least 1"));
+    }
+    let cors_origins = args
+        .cors_origins
+        .iter()
+        .map(|o| coopsim_server::parse_origin(o.trim()).map_err(|e| bad("cors-origin", &e)))
+        .collect::<Result<Vec<_>, _>>()?;
     if let Some(dir) = &args.web_dir
         && !dir.join("index.html").exists()
     {
@@ -144,10 +166,12 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
             max_sweep_runs: args.max_sweep_runs,
             max_stored_jobs: args.max_stored_jobs,
             max_run_samples: args.max_run_samples,
+            max_attempts: args.max_attempts,
         },
         max_body_bytes: args.max_body_bytes,
         web_dir: args.web_dir.or(defaults.web_dir),
         shutdown_grace: defaults.shutdown_grace,
+        cors_origins,
     };
     match &config.web_dir {
         None => {
@@ -396,7 +420,10 @@ fn list_presets(name: Option<String>) -> Result<(), Failure> {
     match name {
         Some(name) => {
             let p = presets::preset(&name).ok_or_else(|| unknown_preset(&name))?;
-            let json = serde_json::to_string_pretty(&p.scenario).expect("scenario serialises");
+            let json = serde_json::to_string_pretty(&p.scenario).map_err(|e| Failure {
+                message: format!("cannot serialise the preset: {e}"),
+                code: 1,
+            })?;
             println!("{json}");
         }
         None => {

@@ -1,12 +1,16 @@
 //! Persistence of jobs behind a trait, with the embedded SQLite implementation.
 //!
 //! The trait is synchronous (the SQLite driver is); the service calls it from blocking
-//! threads. A shared-queue store (PostgreSQL, several server instances) implements the
-//! same trait, with `start` claiming a job atomically, without touching the handlers.
+//! threads only, never on the async executor. A shared-queue store (PostgreSQL, several
+//! server instances) implements the same trait without touching the handlers: `start`
+//! claims a job atomically (a conditional UPDATE), and the runs of a sweep are rows of
+//! their own, keyed by (job, index) and written idempotently ([`JobStore::put_sweep_row`]),
+//! so that instances can share one sweep and a re-run after a crash runs only the
+//! missing runs.
 
 use coopsim_api::{JobError, JobKind, JobStatus, Progress};
 use rusqlite::{Connection, OptionalExtension, params};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// A storage failure (I/O, a corrupt file, a full disk). Reported as 503.
@@ -78,6 +82,21 @@ impl Outcome {
     }
 }
 
+/// What [`JobStore::start`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Started {
+    /// `queued -> running`; the record has the new attempt count.
+    Running(JobRecord),
+    /// The job had been started `max_attempts` times already, each attempt cut short (a
+    /// crash or a shutdown) before it ended: it ended `failed` instead.
+    GaveUp(JobRecord),
+    /// The job is not queued (cancelled or deleted meanwhile, or claimed elsewhere).
+    NotQueued,
+}
+
+/// Error code of a job that was started too often without ending.
+pub const GAVE_UP: &str = "gave_up";
+
 /// Job persistence.
 pub trait JobStore: Send + Sync + 'static {
     fn insert(&self, job: &NewJob, now_ms: i64) -> StoreResult<JobRecord>;
@@ -89,9 +108,11 @@ pub trait JobStore: Send + Sync + 'static {
         limit: u32,
         offset: u64,
     ) -> StoreResult<(Vec<JobRecord>, u64)>;
-    /// `queued -> running` (attempts + 1). `None` when the job is no longer queued.
-    fn start(&self, id: u64, now_ms: i64) -> StoreResult<Option<JobRecord>>;
-    /// `running -> succeeded | failed | cancelled`. False when the job is gone or not running.
+    /// `queued -> running` (attempts + 1) while the job has been started fewer than
+    /// `max_attempts` times; else `queued -> failed` ("gave up after N attempts").
+    fn start(&self, id: u64, now_ms: i64, max_attempts: u32) -> StoreResult<Started>;
+    /// `running -> succeeded | failed | cancelled`, dropping a sweep's run rows (the
+    /// result holds them now). False when the job is gone or not running.
     fn finish(
         &self,
         id: u64,
@@ -99,14 +120,26 @@ pub trait JobStore: Send + Sync + 'static {
         progress: &Progress,
         now_ms: i64,
     ) -> StoreResult<bool>;
+    /// `queued | running -> failed` with `error`: a failure outside the simulation (the
+    /// job could not start, its result could not be stored). False when the job is gone
+    /// or has ended.
+    fn fail(&self, id: u64, error: &JobError, now_ms: i64) -> StoreResult<bool>;
     /// `queued -> cancelled`. False when the job is not queued.
     fn cancel_queued(&self, id: u64, now_ms: i64) -> StoreResult<bool>;
-    /// `running -> queued` (a shutdown interrupted it: it is re-run from the start).
+    /// `running -> queued` (a shutdown interrupted it: it runs again, a sweep from its
+    /// stored rows on).
     fn requeue(&self, id: u64) -> StoreResult<()>;
     /// At start-up: every `running` job (interrupted by a crash) back to `queued`; returns
     /// all queued jobs, oldest first.
     fn recover(&self) -> StoreResult<Vec<u64>>;
     fn result(&self, id: u64) -> StoreResult<Option<String>>;
+    /// Records the row (JSON) of run `index` of the running sweep `job`. Idempotent: the
+    /// first write of a (job, index) stays, a repeated one (a re-run after a crash,
+    /// another instance) changes nothing. False when the job is not running (cancelled
+    /// or deleted meanwhile): then nothing is kept.
+    fn put_sweep_row(&self, job: u64, index: u32, row: &str) -> StoreResult<bool>;
+    /// The stored rows of a sweep, by index.
+    fn sweep_rows(&self, job: u64) -> StoreResult<Vec<(u32, String)>>;
     fn delete(&self, id: u64) -> StoreResult<bool>;
     fn counts(&self) -> StoreResult<Vec<(JobStatus, u64)>>;
     /// Deletes the oldest finished jobs until at most `keep` jobs are stored; returns how
@@ -115,11 +148,17 @@ pub trait JobStore: Send + Sync + 'static {
 }
 
 /// The embedded SQLite store (WAL journal, full sync: a crash or kill -9 loses no
-/// acknowledged write and never corrupts the file).
+/// acknowledged write and never corrupts the file). One writer connection; readers
+/// come from a pool (WAL readers block neither each other nor the writer), so a status
+/// read never waits behind a large result being read.
 pub struct SqliteStore {
+    path: PathBuf,
     writer: Mutex<Connection>,
-    reader: Mutex<Connection>,
+    readers: Mutex<Vec<Connection>>,
 }
+
+/// Idle reader connections kept open.
+const READERS_KEPT: usize = 8;
 
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS jobs (
@@ -139,6 +178,12 @@ CREATE TABLE IF NOT EXISTS jobs (
     result      TEXT
 );
 CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs (status, id);
+CREATE TABLE IF NOT EXISTS sweep_rows (
+    job  INTEGER NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+    idx  INTEGER NOT NULL,
+    row  TEXT NOT NULL,
+    PRIMARY KEY (job, idx)
+) WITHOUT ROWID;
 ";
 
 const COLUMNS: &str = "id, kind, status, label, name, spec, created_ms, started_ms, finished_ms, attempts, error_code, error_msg, progress";
@@ -175,13 +220,18 @@ fn row_to_record(r: &rusqlite::Row) -> rusqlite::Result<JobRecord> {
         created_ms: r.get(6)?,
         started_ms: r.get(7)?,
         finished_ms: r.get(8)?,
-        attempts: r.get::<_, i64>(9)? as u32,
+        attempts: u32::try_from(r.get::<_, i64>(9)?).unwrap_or(u32::MAX),
         error: code.map(|code| JobError {
             code,
             message: msg.unwrap_or_default(),
         }),
         progress: serde_json::from_str(&progress).map_err(|_| bad("progress", &progress))?,
     })
+}
+
+/// Ids are positive and at most `i64::MAX` (SQLite's integer key); others match nothing.
+fn key(id: u64) -> i64 {
+    i64::try_from(id).unwrap_or(-1)
 }
 
 impl SqliteStore {
@@ -191,8 +241,9 @@ impl SqliteStore {
         writer.execute_batch(SCHEMA)?;
         let reader = open(path)?;
         Ok(SqliteStore {
+            path: path.to_path_buf(),
             writer: Mutex::new(writer),
-            reader: Mutex::new(reader),
+            readers: Mutex::new(vec![reader]),
         })
     }
 
@@ -200,37 +251,50 @@ impl SqliteStore {
         self.writer.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    fn r(&self) -> std::sync::MutexGuard<'_, Connection> {
-        self.reader.lock().unwrap_or_else(|p| p.into_inner())
+    /// Runs `f` on a reader connection of its own (an idle one from the pool, or a new
+    /// one): concurrent reads never wait for each other.
+    fn read<T>(&self, f: impl FnOnce(&Connection) -> StoreResult<T>) -> StoreResult<T> {
+        let idle = self.readers.lock().unwrap_or_else(|p| p.into_inner()).pop();
+        let c = match idle {
+            Some(c) => c,
+            None => open(&self.path)?,
+        };
+        let out = f(&c);
+        let mut pool = self.readers.lock().unwrap_or_else(|p| p.into_inner());
+        if pool.len() < READERS_KEPT {
+            pool.push(c);
+        }
+        out
     }
 
     fn get_with(c: &Connection, id: u64) -> StoreResult<Option<JobRecord>> {
         Ok(c.query_row(
             &format!("SELECT {COLUMNS} FROM jobs WHERE id = ?1"),
-            params![id as i64],
+            params![key(id)],
             row_to_record,
         )
         .optional()?)
     }
 }
 
-fn progress_json(p: &Progress) -> String {
-    serde_json::to_string(p).expect("progress serialises")
+fn progress_json(p: &Progress) -> StoreResult<String> {
+    serde_json::to_string(p).map_err(|e| StoreError(format!("progress: {e}")))
 }
 
 impl JobStore for SqliteStore {
     fn insert(&self, job: &NewJob, now_ms: i64) -> StoreResult<JobRecord> {
+        let progress = progress_json(&job.progress)?;
         let c = self.w();
         c.execute(
             "INSERT INTO jobs (kind, status, label, name, spec, created_ms, progress) VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6)",
-            params![job.kind.as_str(), job.label, job.name, job.spec, now_ms, progress_json(&job.progress)],
+            params![job.kind.as_str(), job.label, job.name, job.spec, now_ms, progress],
         )?;
         let id = c.last_insert_rowid() as u64;
         Self::get_with(&c, id)?.ok_or_else(|| StoreError("inserted job vanished".into()))
     }
 
     fn get(&self, id: u64) -> StoreResult<Option<JobRecord>> {
-        Self::get_with(&self.r(), id)
+        self.read(|c| Self::get_with(c, id))
     }
 
     fn list(
@@ -239,33 +303,69 @@ impl JobStore for SqliteStore {
         limit: u32,
         offset: u64,
     ) -> StoreResult<(Vec<JobRecord>, u64)> {
-        let c = self.r();
-        let filter = status.map(|s| s.as_str()).unwrap_or("");
-        let cond = "(?1 = '' OR status = ?1)";
-        let total: i64 = c.query_row(
-            &format!("SELECT COUNT(*) FROM jobs WHERE {cond}"),
-            params![filter],
-            |r| r.get(0),
-        )?;
-        let mut stmt = c.prepare_cached(&format!(
-            "SELECT {COLUMNS} FROM jobs WHERE {cond} ORDER BY id DESC LIMIT ?2 OFFSET ?3"
-        ))?;
-        let rows = stmt
-            .query_map(params![filter, limit as i64, offset as i64], row_to_record)?
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok((rows, total as u64))
+        self.read(|c| {
+            let filter = status.map(|s| s.as_str()).unwrap_or("");
+            let cond = "(?1 = '' OR status = ?1)";
+            let total: i64 = c.query_row(
+                &format!("SELECT COUNT(*) FROM jobs WHERE {cond}"),
+                params![filter],
+                |r| r.get(0),
+            )?;
+            let mut stmt = c.prepare_cached(&format!(
+                "SELECT {COLUMNS} FROM jobs WHERE {cond} ORDER BY id DESC LIMIT ?2 OFFSET ?3"
+            ))?;
+            let offset = i64::try_from(offset).unwrap_or(i64::MAX);
+            let rows = stmt
+                .query_map(params![filter, i64::from(limit), offset], row_to_record)?
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok((rows, total as u64))
+        })
     }
 
-    fn start(&self, id: u64, now_ms: i64) -> StoreResult<Option<JobRecord>> {
-        let c = self.w();
-        let n = c.execute(
-            "UPDATE jobs SET status = 'running', started_ms = ?2, attempts = attempts + 1 WHERE id = ?1 AND status = 'queued'",
-            params![id as i64, now_ms],
-        )?;
-        if n == 0 {
-            return Ok(None);
-        }
-        Self::get_with(&c, id)
+    fn start(&self, id: u64, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {
+        let mut c = self.w();
+        let tx = c.transaction()?;
+        let found: Option<(String, i64)> = tx
+            .query_row(
+                "SELECT status, attempts FROM jobs WHERE id = ?1",
+                params![key(id)],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .optional()?;
+        let started = match found {
+            Some((status, attempts)) if status == JobStatus::Queued.as_str() => {
+                if attempts < i64::from(max_attempts) {
+                    tx.execute(
+                        "UPDATE jobs SET status = 'running', started_ms = ?2, attempts = attempts + 1 WHERE id = ?1",
+                        params![key(id), now_ms],
+                    )?;
+                    Some(true)
+                } else {
+                    let (noun, times) = if attempts == 1 {
+                        ("attempt", "once")
+                    } else {
+                        ("attempts", "that many times")
+                    };
+                    let why = format!(
+                        "gave up after {attempts} {noun}: the job was started {times} and every attempt was cut short (the server stopped or crashed) before it ended"
+                    );
+                    tx.execute(
+                        "UPDATE jobs SET status = 'failed', finished_ms = ?2, error_code = ?3, error_msg = ?4 WHERE id = ?1",
+                        params![key(id), now_ms, GAVE_UP, why],
+                    )?;
+                    tx.execute("DELETE FROM sweep_rows WHERE job = ?1", params![key(id)])?;
+                    Some(false)
+                }
+            }
+            _ => None,
+        };
+        let rec = Self::get_with(&tx, id)?;
+        tx.commit()?;
+        Ok(match (started, rec) {
+            (Some(true), Some(rec)) => Started::Running(rec),
+            (Some(false), Some(rec)) => Started::GaveUp(rec),
+            _ => Started::NotQueued,
+        })
     }
 
     fn finish(
@@ -281,17 +381,34 @@ impl JobStore for SqliteStore {
             Outcome::Failed { error } => (None, Some(error.code), Some(error.message)),
             Outcome::Cancelled => (None, None, None),
         };
-        let n = self.w().execute(
+        let progress = progress_json(progress)?;
+        let mut c = self.w();
+        let tx = c.transaction()?;
+        let n = tx.execute(
             "UPDATE jobs SET status = ?2, result = ?3, error_code = ?4, error_msg = ?5, progress = ?6, finished_ms = ?7 WHERE id = ?1 AND status = 'running'",
-            params![id as i64, status, result, code, msg, progress_json(progress), now_ms],
+            params![key(id), status, result, code, msg, progress, now_ms],
         )?;
+        tx.execute("DELETE FROM sweep_rows WHERE job = ?1", params![key(id)])?;
+        tx.commit()?;
+        Ok(n > 0)
+    }
+
+    fn fail(&self, id: u64, error: &JobError, now_ms: i64) -> StoreResult<bool> {
+        let mut c = self.w();
+        let tx = c.transaction()?;
+        let n = tx.execute(
+            "UPDATE jobs SET status = 'failed', error_code = ?2, error_msg = ?3, finished_ms = ?4 WHERE id = ?1 AND status IN ('queued', 'running')",
+            params![key(id), error.code, error.message, now_ms],
+        )?;
+        tx.execute("DELETE FROM sweep_rows WHERE job = ?1", params![key(id)])?;
+        tx.commit()?;
         Ok(n > 0)
     }
 
     fn cancel_queued(&self, id: u64, now_ms: i64) -> StoreResult<bool> {
         let n = self.w().execute(
             "UPDATE jobs SET status = 'cancelled', finished_ms = ?2 WHERE id = ?1 AND status = 'queued'",
-            params![id as i64, now_ms],
+            params![key(id), now_ms],
         )?;
         Ok(n > 0)
     }
@@ -299,7 +416,7 @@ impl JobStore for SqliteStore {
     fn requeue(&self, id: u64) -> StoreResult<()> {
         self.w().execute(
             "UPDATE jobs SET status = 'queued', started_ms = NULL WHERE id = ?1 AND status = 'running'",
-            params![id as i64],
+            params![key(id)],
         )?;
         Ok(())
     }
@@ -322,30 +439,59 @@ impl JobStore for SqliteStore {
     }
 
     fn result(&self, id: u64) -> StoreResult<Option<String>> {
-        Ok(self
-            .r()
-            .query_row(
+        self.read(|c| {
+            Ok(c.query_row(
                 "SELECT result FROM jobs WHERE id = ?1",
-                params![id as i64],
+                params![key(id)],
                 |r| r.get::<_, Option<String>>(0),
             )
             .optional()?
             .flatten())
+        })
+    }
+
+    fn put_sweep_row(&self, job: u64, index: u32, row: &str) -> StoreResult<bool> {
+        let c = self.w();
+        let running: bool = c.query_row(
+            "SELECT EXISTS (SELECT 1 FROM jobs WHERE id = ?1 AND status = 'running')",
+            params![key(job)],
+            |r| r.get(0),
+        )?;
+        if running {
+            c.execute(
+                "INSERT INTO sweep_rows (job, idx, row) VALUES (?1, ?2, ?3) ON CONFLICT (job, idx) DO NOTHING",
+                params![key(job), index, row],
+            )?;
+        }
+        Ok(running)
+    }
+
+    fn sweep_rows(&self, job: u64) -> StoreResult<Vec<(u32, String)>> {
+        self.read(|c| {
+            let mut stmt =
+                c.prepare_cached("SELECT idx, row FROM sweep_rows WHERE job = ?1 ORDER BY idx")?;
+            let rows = stmt
+                .query_map(params![key(job)], |r| Ok((r.get(0)?, r.get(1)?)))?
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok(rows)
+        })
     }
 
     fn delete(&self, id: u64) -> StoreResult<bool> {
         Ok(self
             .w()
-            .execute("DELETE FROM jobs WHERE id = ?1", params![id as i64])?
+            .execute("DELETE FROM jobs WHERE id = ?1", params![key(id)])?
             > 0)
     }
 
     fn counts(&self) -> StoreResult<Vec<(JobStatus, u64)>> {
-        let c = self.r();
-        let mut stmt = c.prepare_cached("SELECT status, COUNT(*) FROM jobs GROUP BY status")?;
-        let found: Vec<(String, i64)> = stmt
-            .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?
-            .collect::<Result<_, _>>()?;
+        let found: Vec<(String, i64)> = self.read(|c| {
+            let mut stmt = c.prepare_cached("SELECT status, COUNT(*) FROM jobs GROUP BY status")?;
+            let found = stmt
+                .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?
+                .collect::<Result<_, _>>()?;
+            Ok(found)
+        })?;
         Ok(JobStatus::ALL
             .iter()
             .map(|s| {
@@ -361,7 +507,7 @@ impl JobStore for SqliteStore {
     fn prune(&self, keep: u64) -> StoreResult<u64> {
         let c = self.w();
         let total: i64 = c.query_row("SELECT COUNT(*) FROM jobs", [], |r| r.get(0))?;
-        let excess = total - keep as i64;
+        let excess = total - i64::try_from(keep).unwrap_or(i64::MAX);
         if excess <= 0 {
             return Ok(0);
         }
@@ -387,6 +533,13 @@ mod tests {
         }
     }
 
+    fn running(s: &SqliteStore, id: u64, max: u32) -> JobRecord {
+        match s.start(id, 10, max).unwrap() {
+            Started::Running(r) => r,
+            other => panic!("not started: {other:?}"),
+        }
+    }
+
     #[test]
     fn lifecycle_recovery_and_pruning() {
         let dir = tempfile::tempdir().unwrap();
@@ -396,9 +549,13 @@ mod tests {
         let b = s.insert(&job(), 2).unwrap();
         let c = s.insert(&job(), 3).unwrap();
         assert_eq!(a.status, JobStatus::Queued);
-        assert!(s.start(a.id, 10).unwrap().is_some());
-        assert!(s.start(a.id, 10).unwrap().is_none(), "a job starts once");
-        assert!(s.start(b.id, 11).unwrap().is_some());
+        running(&s, a.id, 3);
+        assert_eq!(
+            s.start(a.id, 10, 3).unwrap(),
+            Started::NotQueued,
+            "a job starts once"
+        );
+        running(&s, b.id, 3);
         let done = Outcome::Succeeded {
             result: "{\"r\":1}".into(),
         };
@@ -421,5 +578,86 @@ mod tests {
         assert_eq!(s.prune(1).unwrap(), 2);
         assert!(s.get(b.id).unwrap().is_some());
         assert!(s.get(a.id).unwrap().is_none());
+        // Ids beyond SQLite's integer range match nothing (no panic, no wrap-around).
+        assert!(s.get(u64::MAX).unwrap().is_none());
+        assert!(!s.delete(u64::MAX).unwrap());
+    }
+
+    /// Hardening item 1: a job started `max_attempts` times without ending is not
+    /// started again but ends failed, saying so.
+    #[test]
+    fn a_job_cut_short_max_attempts_times_gives_up() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(&dir.path().join("t.db")).unwrap();
+        let a = s.insert(&job(), 1).unwrap();
+        for attempt in 1..=2 {
+            assert_eq!(running(&s, a.id, 2).attempts, attempt);
+            s.recover().unwrap(); // the process died during the attempt
+        }
+        let Started::GaveUp(rec) = s.start(a.id, 30, 2).unwrap() else {
+            panic!("started a third time");
+        };
+        assert_eq!((rec.status, rec.attempts), (JobStatus::Failed, 2));
+        let e = rec.error.unwrap();
+        assert_eq!(e.code, GAVE_UP);
+        assert!(e.message.starts_with("gave up after 2 attempts"), "{e:?}");
+        assert_eq!(rec.finished_ms, Some(30));
+        assert!(
+            s.recover().unwrap().is_empty(),
+            "a failed job is not re-queued"
+        );
+    }
+
+    /// Hardening item 2: sweep rows are written once per (job, index), only while the
+    /// job runs, read back by index, and dropped when the job ends or is deleted.
+    #[test]
+    fn sweep_rows_are_idempotent_and_follow_the_job() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(&dir.path().join("t.db")).unwrap();
+        let a = s.insert(&job(), 1).unwrap();
+        assert!(!s.put_sweep_row(a.id, 0, "q").unwrap(), "queued: not kept");
+        running(&s, a.id, 3);
+        assert!(s.put_sweep_row(a.id, 2, "two").unwrap());
+        assert!(s.put_sweep_row(a.id, 0, "zero").unwrap());
+        assert!(
+            s.put_sweep_row(a.id, 2, "again").unwrap(),
+            "a repeat is fine"
+        );
+        let rows = s.sweep_rows(a.id).unwrap();
+        assert_eq!(rows, vec![(0, "zero".into()), (2, "two".into())]);
+        // A crash and a re-queue keep them (the re-run resumes from them).
+        s.recover().unwrap();
+        running(&s, a.id, 3);
+        assert_eq!(s.sweep_rows(a.id).unwrap().len(), 2);
+        let b = s.insert(&job(), 2).unwrap();
+        running(&s, b.id, 3);
+        assert!(s.put_sweep_row(b.id, 0, "b0").unwrap());
+        assert!(s.delete(b.id).unwrap());
+        assert!(
+            s.sweep_rows(b.id).unwrap().is_empty(),
+            "deleted with the job"
+        );
+        let done = Outcome::Succeeded {
+            result: "{}".into(),
+        };
+        assert!(s.finish(a.id, done, &Progress::default(), 5).unwrap());
+        assert!(s.sweep_rows(a.id).unwrap().is_empty(), "dropped at the end");
+        assert!(!s.put_sweep_row(a.id, 3, "late").unwrap());
+    }
+
+    /// Hardening item 3: a read does not wait for another reader (each has its own
+    /// connection), so a status read is not held up by a large result being read.
+    #[test]
+    fn concurrent_readers_do_not_share_a_connection() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(&dir.path().join("t.db")).unwrap();
+        let a = s.insert(&job(), 1).unwrap();
+        let inside = s
+            .read(|_outer| {
+                // A second read while the first one still holds its connection.
+                Ok(s.get(a.id)?.map(|r| r.id))
+            })
+            .unwrap();
+        assert_eq!(inside, Some(a.id));
     }
 }

@@ -1,4 +1,5 @@
-//! Wall-clock timestamps: milliseconds since the Unix epoch, shown as RFC 3339 UTC.
+//! Wall-clock timestamps: milliseconds since the Unix epoch, shown as RFC 3339 UTC
+//! (formatted by `jiff`).
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -6,31 +7,18 @@ use std::time::{SystemTime, UNIX_EPOCH};
 pub fn now_ms() -> i64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
+        .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX))
 }
 
-/// `2026-12-13T19:03:41.123Z` (proleptic Gregorian calendar, UTC).
+/// `2026-12-13T19:03:41.123Z`: RFC 3339 in UTC with milliseconds. Instants outside
+/// the years 0000-9999 (which RFC 3339 cannot write) are clamped to that range.
 pub fn rfc3339(ms: i64) -> String {
-    let secs = ms.div_euclid(1000);
-    let milli = ms.rem_euclid(1000);
-    let days = secs.div_euclid(86_400);
-    let sod = secs.rem_euclid(86_400);
-    // Days to civil date (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{milli:03}Z",
-        sod / 3600,
-        sod / 60 % 60,
-        sod % 60
-    )
+    // 0000-01-01T00:00:00Z and the last millisecond jiff represents (year 9999).
+    const FIRST_MS: i64 = -62_167_219_200_000;
+    let last_ms = jiff::Timestamp::MAX.as_millisecond();
+    let t = jiff::Timestamp::from_millisecond(ms.clamp(FIRST_MS, last_ms))
+        .unwrap_or(jiff::Timestamp::UNIX_EPOCH);
+    format!("{t:.3}")
 }
 
 #[cfg(test)]
@@ -43,5 +31,19 @@ mod tests {
         // 2000-02-29 (a leap day of a century leap year) 12:34:56.789 UTC.
         assert_eq!(rfc3339(951_827_696_789), "2000-02-29T12:34:56.789Z");
         assert_eq!(rfc3339(1_796_929_421_000), "2026-12-10T19:03:41.000Z");
+        assert_eq!(rfc3339(-1), "1969-12-31T23:59:59.999Z");
+    }
+
+    /// Hardening item 10: every instant, however far off, is valid RFC 3339 (a
+    /// four-digit year); the hand-written formatter wrote `10000-01-01T...`,
+    /// `-001-12-31T...` or `292278994-08-17T...` for such instants (which only a
+    /// corrupt database could hold: timestamps come from the clock).
+    #[test]
+    fn far_instants_stay_rfc3339() {
+        for ms in [i64::MIN, -62_167_219_200_001, 253_402_300_800_000, i64::MAX] {
+            let s = rfc3339(ms);
+            assert_eq!(s.len(), "0000-01-01T00:00:00.000Z".len(), "{ms}: {s}");
+            assert!(s.parse::<jiff::Timestamp>().is_ok(), "{ms}: {s}");
+        }
     }
 }

@@ -254,7 +254,7 @@ async fn monte_carlo_is_seeded_and_respects_bounds() {
 async fn running_job_stops_soon_after_cancel() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = start(&dir.path().join("db"), limits(1)).await;
-    let id = s.submit(&short("inconsistent_pd", 3000.0)).await;
+    let id = s.submit(&long_run()).await;
     s.wait_for(id, |j| {
         j["status"] == "running" && j["progress"]["simulated_time"].as_f64().unwrap() > 0.0
     })
@@ -263,6 +263,7 @@ async fn running_job_stops_soon_after_cancel() {
     let r = s
         .http
         .post(s.url(&format!("/v1/jobs/{id}/cancel")))
+        .json(&json!({}))
         .send()
         .await
         .unwrap();
@@ -276,7 +277,7 @@ async fn running_job_stops_soon_after_cancel() {
     assert!(t_end < 3000.0 * 0.5, "cancelled at t = {t_end} s of 3000 s");
     assert_eq!(s.get(&format!("/v1/jobs/{id}/result")).await.0, 409);
     // A queued job is cancelled without running.
-    let long = s.submit(&short("inconsistent_pd", 3000.0)).await;
+    let long = s.submit(&long_run()).await;
     let queued = s.submit(&short("consistent", 1.0)).await;
     let (st, j) = s
         .post(&format!("/v1/jobs/{queued}/cancel"), &json!({}))
@@ -395,7 +396,7 @@ async fn full_queue_answers_429_with_retry_after() {
     let mut l = limits(1);
     l.queue_limit = 2;
     let mut s = start(&dir.path().join("db"), l).await;
-    let running = s.submit(&short("inconsistent_pd", 3000.0)).await;
+    let running = s.submit(&long_run()).await;
     s.wait_for(running, |j| j["status"] == "running").await;
     let q1 = s.submit(&short("consistent", 0.5)).await;
     let q2 = s.submit(&short("consistent", 0.5)).await;
@@ -527,16 +528,7 @@ async fn openapi_is_3_1_covers_every_route_and_refs_resolve() {
         expected.len(),
         "undocumented or unexpected operations"
     );
-    // Every route answers (no route documented but missing).
-    for (p, m) in expected.iter().filter(|(_, m)| *m == "get") {
-        let url = p
-            .replace("{id}", "1")
-            .replace("{name}", "consistent")
-            .replace("{file}", "lyapunov.svg");
-        let st = s.get(&url).await.0;
-        assert_ne!(st, 405, "GET {url}: {st}");
-        let _ = m;
-    }
+    // Every route's documented statuses and content types: tests/contract.rs.
     // Every $ref points at a component.
     fn refs(v: &Value, out: &mut Vec<String>) {
         match v {

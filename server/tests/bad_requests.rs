@@ -70,7 +70,7 @@ async fn bad_requests_get_specific_problems_and_change_nothing() {
     let good = s.submit(&short("consistent", 0.3)).await;
     s.wait_terminal(good).await;
     let (_, good_result) = s.get(&format!("/v1/jobs/{good}/result")).await;
-    let running = s.submit(&short("inconsistent_pd", 3000.0)).await;
+    let running = s.submit(&long_run()).await;
     s.wait_for(running, |j| j["status"] == "running").await;
 
     let sc = |over: &[(&str, Value)]| json!({"scenario": preset_scenario("consistent", over)});
@@ -211,7 +211,7 @@ async fn bad_requests_get_specific_problems_and_change_nothing() {
             "too many steps",
             json!({"preset": "consistent", "overrides": {"/sim/duration": 100.0, "/sim/dt": 0.000001}}),
             422,
-            "/preset",
+            "/overrides/~1sim~1duration",
             "limit",
         ),
         post(
@@ -315,7 +315,7 @@ async fn bad_requests_get_specific_problems_and_change_nothing() {
             "/v1/jobs?status=done".into(),
             400,
             Some("?status"),
-            "not one of",
+            "unknown variant `done`, expected one of `queued`",
         ),
         get(
             "page size zero",

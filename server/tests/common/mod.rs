@@ -3,6 +3,8 @@
 
 #![allow(dead_code)]
 
+pub mod flaky;
+
 use coopsim_server::jobs::Limits;
 use coopsim_server::{ServeConfig, Server};
 use serde_json::{Value, json};
@@ -27,19 +29,42 @@ pub fn limits(workers: usize) -> Limits {
         max_sweep_runs: 100,
         max_stored_jobs: 10_000,
         max_run_samples: 100_000,
+        max_attempts: 3,
     }
 }
 
-pub async fn start(db: &Path, limits: Limits) -> TestServer {
-    let config = ServeConfig {
+/// The configuration of a test server on an ephemeral port.
+pub fn config(db: &Path, limits: Limits) -> ServeConfig {
+    ServeConfig {
         addr: "127.0.0.1:0".parse().unwrap(),
         db: db.to_path_buf(),
         limits,
         max_body_bytes: 256 << 10,
         web_dir: None,
         shutdown_grace: Duration::from_secs(10),
-    };
-    let server = Server::start(config).await.expect("server starts");
+        cors_origins: Vec::new(),
+    }
+}
+
+pub async fn start(db: &Path, limits: Limits) -> TestServer {
+    serve(
+        Server::start(config(db, limits))
+            .await
+            .expect("server starts"),
+    )
+}
+
+/// A test server over a store that fails on demand ([`flaky::Flaky`]).
+pub async fn start_flaky(db: &Path, limits: Limits) -> (TestServer, std::sync::Arc<flaky::Flaky>) {
+    let store = flaky::Flaky::open(db);
+    let server = Server::start_with_store(config(db, limits), store.clone())
+        .await
+        .expect("server starts");
+    (serve(server), store)
+}
+
+/// A test server around a started [`Server`].
+pub fn serve(server: Server) -> TestServer {
     let base = format!("http://{}", server.addr);
     TestServer {
         server: Some(server),
@@ -164,4 +189,11 @@ pub fn cli_result(scenario: &Value) -> Value {
 
 pub fn short(name: &str, duration: f64) -> Value {
     json!({"preset": name, "overrides": {"/sim/duration": duration}})
+}
+
+/// A run that takes about half a minute of computation (3000 s simulated), recording
+/// one sample a second (within the sample limit): a job that is still running when a
+/// test acts on it.
+pub fn long_run() -> Value {
+    json!({"preset": "inconsistent_pd", "overrides": {"/sim/duration": 3000.0, "/sim/record_dt": 1.0}})
 }

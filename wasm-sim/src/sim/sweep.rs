@@ -12,7 +12,7 @@ use crate::sim::simulation::Simulation;
 use coopsim_api::error::escape_token;
 use coopsim_api::{
     Aggregate, FieldError, GridAxis, MonteCarloSpec, PerturbationMode, Scenario, SimResult,
-    SweepResult, SweepRow, SweepRunSummary, SweepSpec, ValidationErrors,
+    SimSpec, SweepResult, SweepRow, SweepRunSummary, SweepSpec, ValidationErrors,
 };
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -31,37 +31,63 @@ fn check_pointer(pointer: &str) -> Result<(), String> {
     }
 }
 
-/// Sets the value at `pointer` in `doc`. The parent must exist; the last token may
-/// name a new key of an object (so optional fields can be added) but not a new array
-/// element.
+/// Sets the value at `pointer` in `doc` (RFC 6901, resolved by serde_json's
+/// [`Value::pointer_mut`]): an existing value is replaced; a missing last token may name
+/// a new key of an existing object (so optional fields can be added), never a new array
+/// element. Array indices are RFC 6901's: `"1"`, not `"01"` or `"+1"`.
 pub fn set_pointer(doc: &mut Value, pointer: &str, value: Value) -> Result<(), String> {
     check_pointer(pointer)?;
-    let (parent_ptr, last) = pointer.rsplit_once('/').expect("starts with '/'");
-    let last = last.replace("~1", "/").replace("~0", "~");
+    if let Some(slot) = doc.pointer_mut(pointer) {
+        *slot = value;
+        return Ok(());
+    }
+    let (parent_ptr, last) = pointer.rsplit_once('/').unwrap_or(("", pointer));
     let parent = doc
         .pointer_mut(parent_ptr)
         .ok_or_else(|| format!("the scenario has no field {parent_ptr}"))?;
     match parent {
         Value::Object(map) => {
-            map.insert(last, value);
+            // The one token serde_json does not decode for us: RFC 6901 section 4 order.
+            map.insert(last.replace("~1", "/").replace("~0", "~"), value);
             Ok(())
         }
-        Value::Array(items) => {
-            let len = items.len();
-            let slot = last
-                .parse::<usize>()
-                .ok()
-                .and_then(|i| items.get_mut(i))
-                .ok_or_else(|| {
-                    format!("{parent_ptr} is an array of {len}: {last:?} is not an index in it")
-                })?;
-            *slot = value;
-            Ok(())
-        }
+        Value::Array(items) => Err(format!(
+            "{parent_ptr} is an array of {}: {last:?} is not an index in it",
+            items.len()
+        )),
         _ => Err(format!(
             "{parent_ptr} is not an object or an array, so it has no field {last:?}"
         )),
     }
+}
+
+/// The request field that sets `target` (a pointer into the scenario, e.g.
+/// `/sim/record_dt`) of a base given at `prefix`: the inline scenario's field, the
+/// override at or above it, or else the override that would set it (where the fix goes).
+pub fn base_field(
+    prefix: &str,
+    inline: bool,
+    overrides: Option<&BTreeMap<String, Value>>,
+    target: &str,
+) -> String {
+    if inline {
+        return format!("{prefix}/scenario{target}");
+    }
+    let key = overrides
+        .into_iter()
+        .flat_map(|o| o.keys())
+        .filter(|k| contains(k, target))
+        .max_by_key(|k| k.len())
+        .map_or(target, String::as_str);
+    format!("{prefix}/overrides/{}", escape_token(key))
+}
+
+/// Whether the value at pointer `outer` contains (or is) the value at `inner`.
+fn contains(outer: &str, inner: &str) -> bool {
+    inner == outer
+        || inner
+            .strip_prefix(outer)
+            .is_some_and(|rest| rest.starts_with('/'))
 }
 
 /// Re-homes scenario validation errors to the request field they came from: under an
@@ -168,56 +194,212 @@ pub fn resolve_base(
     Ok(Resolved { value, scenario })
 }
 
-/// One run of a sweep: the values at the parameters and the scenario (or why the drawn
-/// scenario is invalid; only Monte Carlo draws can be, grids are checked up front).
+/// How the runs of a sweep are laid out.
 #[derive(Debug, Clone)]
-pub struct SweepRun {
-    pub values: Vec<Value>,
-    pub scenario: Result<Scenario, String>,
+enum Design {
+    /// Cartesian product of the axes' values, the last axis fastest.
+    Grid(Vec<Vec<Value>>),
+    /// Monte Carlo: the drawn values of every run (drawn once, from the seed).
+    Draws(Vec<Vec<Value>>),
 }
 
-/// A sweep expanded to its runs.
+/// A sweep planned to its runs. A run's scenario is built only when it is asked for
+/// ([`SweepPlan::scenario`]), so a plan of thousands of runs holds one base document and
+/// the parameter values, not thousands of scenarios; nothing here compiles a run.
 #[derive(Debug, Clone)]
 pub struct SweepPlan {
     pub name: Option<String>,
     /// The resolved base scenario (preset and overrides applied), as JSON.
     pub base: Value,
+    /// The swept JSON pointers (none contains another).
     pub parameters: Vec<String>,
-    pub runs: Vec<SweepRun>,
+    design: Design,
+    /// The base's `/sim`, for the runs' step and sample counts without building them.
+    base_sim: Option<Value>,
+}
+
+/// Steps and recorded samples of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunSize {
+    pub steps: u64,
+    pub samples: u64,
 }
 
 impl SweepPlan {
-    /// Integration steps of all valid runs.
-    pub fn total_steps(&self) -> u64 {
-        self.runs
-            .iter()
-            .filter_map(|r| r.scenario.as_ref().ok())
-            .map(|s| s.sim.steps())
-            .sum()
+    /// Number of runs.
+    pub fn len(&self) -> usize {
+        match &self.design {
+            Design::Grid(axes) => axes.iter().map(Vec::len).product(),
+            Design::Draws(d) => d.len(),
+        }
     }
 
-    /// Simulated time of all valid runs [s].
-    pub fn simulated_duration(&self) -> f64 {
-        self.runs
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// For a grid, the index of run `run` on each axis (`None` for Monte Carlo).
+    pub fn grid_index(&self, run: usize) -> Option<Vec<usize>> {
+        let Design::Grid(axes) = &self.design else {
+            return None;
+        };
+        let mut rest = run;
+        let mut index = vec![0; axes.len()];
+        for (k, axis) in axes.iter().enumerate().rev() {
+            let n = axis.len().max(1);
+            index[k] = rest % n;
+            rest /= n;
+        }
+        Some(index)
+    }
+
+    /// The values of run `run` at the parameters (empty past the last run).
+    pub fn values(&self, run: usize) -> Vec<Value> {
+        match &self.design {
+            Design::Grid(axes) => self
+                .grid_index(run)
+                .unwrap_or_default()
+                .iter()
+                .zip(axes)
+                .filter_map(|(&k, axis)| axis.get(k).cloned())
+                .collect(),
+            Design::Draws(d) => d.get(run).cloned().unwrap_or_default(),
+        }
+    }
+
+    /// The scenario document of run `run`.
+    pub fn document(&self, run: usize) -> Result<Value, String> {
+        let mut doc = self.base.clone();
+        for (path, v) in self.parameters.iter().zip(self.values(run)) {
+            set_pointer(&mut doc, path, v).map_err(|e| format!("{path}: {e}"))?;
+        }
+        Ok(doc)
+    }
+
+    /// The scenario of run `run`, structurally validated (compiling it is the run's
+    /// first step, [`Simulation::new`]). An error says why this run cannot run.
+    pub fn scenario(&self, run: usize) -> Result<Scenario, String> {
+        let doc = self.document(run)?;
+        coopsim_api::scenario_from_value(doc).map_err(|e| e.to_string())
+    }
+
+    /// The `sim` settings of run `run`, from the base's and the run's `/sim` values
+    /// alone (cheap: no scenario is built). `None` when they are not valid settings.
+    pub fn sim(&self, run: usize) -> Option<SimSpec> {
+        let mut doc = serde_json::json!({ "sim": self.base_sim.clone()? });
+        for (path, v) in self.parameters.iter().zip(self.values(run)) {
+            if contains("/sim", path) {
+                set_pointer(&mut doc, path, v).ok()?;
+            }
+        }
+        let sim: SimSpec = serde_json::from_value(doc.get_mut("sim")?.take()).ok()?;
+        let ok = |x: f64| x.is_finite() && x > 0.0;
+        (ok(sim.dt) && ok(sim.duration) && ok(sim.record_dt) && sim.duration / sim.dt <= 1e12)
+            .then_some(sim)
+    }
+
+    /// Whether a parameter changes `/sim` (else every run has the base's settings).
+    fn sweeps_sim(&self) -> bool {
+        self.parameters.iter().any(|p| contains("/sim", p))
+    }
+
+    /// Steps and samples of each run (`None`: its settings are invalid, it fails when
+    /// it runs), computed once when no parameter touches `/sim`.
+    pub fn sizes(&self) -> Vec<Option<RunSize>> {
+        let size = |sim: SimSpec| RunSize {
+            steps: sim.steps(),
+            samples: sim.samples(),
+        };
+        if self.sweeps_sim() {
+            (0..self.len()).map(|i| self.sim(i).map(size)).collect()
+        } else {
+            vec![self.sim(0).map(size); self.len()]
+        }
+    }
+
+    /// Simulated time of each run [s] (0 for a run whose settings are invalid).
+    pub fn durations(&self) -> Vec<f64> {
+        if self.sweeps_sim() {
+            (0..self.len())
+                .map(|i| self.sim(i).map_or(0.0, |s| s.duration))
+                .collect()
+        } else {
+            vec![self.sim(0).map_or(0.0, |s| s.duration); self.len()]
+        }
+    }
+
+    /// Integration steps of all runs.
+    pub fn total_steps(&self) -> u64 {
+        self.sizes()
             .iter()
-            .filter_map(|r| r.scenario.as_ref().ok())
-            .map(|s| s.sim.duration)
-            .sum()
+            .flatten()
+            .fold(0u64, |a, s| a.saturating_add(s.steps))
+    }
+
+    /// Simulated time of all runs [s].
+    pub fn simulated_duration(&self) -> f64 {
+        self.durations().iter().sum()
+    }
+
+    /// The request field that sets `target` (e.g. `/sim/record_dt`) in run `run`: the
+    /// grid value or the perturbation that sets it, else the base's field.
+    pub fn field_of(&self, spec: &SweepSpec, run: usize, target: &str) -> String {
+        if let Some(k) = self.parameters.iter().position(|p| contains(p, target)) {
+            return match self.grid_index(run) {
+                Some(index) => format!(
+                    "/sweep/grid/{k}/values/{}",
+                    index.get(k).copied().unwrap_or(0)
+                ),
+                None => format!("/sweep/monte_carlo/perturbations/{k}"),
+            };
+        }
+        let b = &spec.base;
+        base_field(
+            "/sweep/base",
+            b.scenario.is_some(),
+            b.overrides.as_ref(),
+            target,
+        )
     }
 }
 
-/// Expands a sweep (at `/sweep` of the request) to at most `max_runs` runs.
-pub fn expand_sweep(spec: &SweepSpec, max_runs: usize) -> Result<SweepPlan, ValidationErrors> {
+/// How much of a sweep is checked when it is planned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Check {
+    /// At submission: the base is resolved and compiled (once), and every grid value is
+    /// checked alone against the base (structurally: no run is compiled).
+    Submission,
+    /// In the worker, for a sweep whose base was frozen at submission: the plan only.
+    Stored,
+}
+
+/// Plans a sweep (at `/sweep` of the request) of at most `max_runs` runs. Runs are
+/// compiled only when they run, each once; a combination of grid values that makes an
+/// invalid scenario fails as its row, like an invalid Monte Carlo draw.
+pub fn plan_sweep(
+    spec: &SweepSpec,
+    max_runs: usize,
+    check: Check,
+) -> Result<SweepPlan, ValidationErrors> {
     let b = &spec.base;
-    let base = resolve_base(
-        b.scenario.as_ref(),
-        b.preset.as_deref(),
-        b.overrides.as_ref(),
-        "/sweep/base",
-    )?;
-    let (parameters, runs) = match (&spec.grid, &spec.monte_carlo) {
-        (Some(axes), None) => expand_grid(&base.value, axes, max_runs)?,
-        (None, Some(mc)) => expand_monte_carlo(&base.value, mc, max_runs)?,
+    let (name, base) = match (check, &b.scenario, &b.preset, &b.overrides) {
+        (Check::Stored, Some(doc), None, None) => (
+            doc.get("name").and_then(Value::as_str).map(str::to_string),
+            doc.clone(),
+        ),
+        _ => {
+            let r = resolve_base(
+                b.scenario.as_ref(),
+                b.preset.as_deref(),
+                b.overrides.as_ref(),
+                "/sweep/base",
+            )?;
+            (r.scenario.name, r.value)
+        }
+    };
+    let (parameters, design) = match (&spec.grid, &spec.monte_carlo) {
+        (Some(axes), None) => plan_grid(&base, axes, max_runs, check)?,
+        (None, Some(mc)) => plan_monte_carlo(&base, mc, max_runs)?,
         _ => {
             return Err(err(
                 "/sweep",
@@ -226,18 +408,22 @@ pub fn expand_sweep(spec: &SweepSpec, max_runs: usize) -> Result<SweepPlan, Vali
         }
     };
     Ok(SweepPlan {
-        name: base.scenario.name,
-        base: base.value,
+        name,
+        base_sim: base.get("sim").cloned(),
+        base,
         parameters,
-        runs,
+        design,
     })
 }
 
+/// Checks the swept paths: pointers into the base, each swept once, none inside another
+/// (setting `/controller/force_feedback` to null leaves no `/controller/force_feedback/kf/0`
+/// to set).
 fn check_paths<'a>(
     base: &Value,
     paths: impl Iterator<Item = (String, &'a str)>,
 ) -> Result<Vec<String>, ValidationErrors> {
-    let mut seen: Vec<String> = Vec::new();
+    let mut seen: Vec<(String, String)> = Vec::new();
     for (field, path) in paths {
         check_pointer(path).map_err(|p| err(field.clone(), p))?;
         if base.pointer(path).is_none() {
@@ -248,21 +434,39 @@ fn check_paths<'a>(
                 ),
             ));
         }
-        if seen.iter().any(|s| s == path) {
-            return Err(err(field, format!("{path} is swept twice")));
+        if let Some((other_field, _)) = seen.iter().find(|(_, p)| p == path) {
+            return Err(err(
+                field,
+                format!("{path} is swept twice (also at {other_field})"),
+            ));
         }
-        seen.push(path.to_string());
+        if let Some((other_field, other)) = seen
+            .iter()
+            .find(|(_, p)| contains(p, path) || contains(path, p))
+        {
+            let (outer, inner) = if contains(other, path) {
+                (other.as_str(), path)
+            } else {
+                (path, other.as_str())
+            };
+            return Err(err(
+                field,
+                format!(
+                    "{path} overlaps {other} (swept at {other_field}): {inner} lies inside {outer}; sweep one of them, not both"
+                ),
+            ));
+        }
+        seen.push((field, path.to_string()));
     }
-    Ok(seen)
+    Ok(seen.into_iter().map(|(_, p)| p).collect())
 }
 
-type Expanded = (Vec<String>, Vec<SweepRun>);
-
-fn expand_grid(
+fn plan_grid(
     base: &Value,
     axes: &[GridAxis],
     max_runs: usize,
-) -> Result<Expanded, ValidationErrors> {
+    check: Check,
+) -> Result<(Vec<String>, Design), ValidationErrors> {
     if axes.is_empty() {
         return Err(err(
             "/sweep/grid",
@@ -291,64 +495,28 @@ fn expand_grid(
             format!("the grid has {total} runs, more than the limit of {max_runs}"),
         ));
     }
-    // Each value alone must give a valid scenario: report it at the value's field.
-    for (i, a) in axes.iter().enumerate() {
-        for (j, v) in a.values.iter().enumerate() {
-            let mut doc = base.clone();
-            set_pointer(&mut doc, &a.path, v.clone()).expect("checked path");
-            if let Err(e) = compile(doc) {
-                return Err(err(format!("/sweep/grid/{i}/values/{j}"), e));
+    if check == Check::Submission {
+        // Each value alone must give a valid scenario: report it at the value's field.
+        for (i, a) in axes.iter().enumerate() {
+            for (j, v) in a.values.iter().enumerate() {
+                let field = format!("/sweep/grid/{i}/values/{j}");
+                let mut doc = base.clone();
+                set_pointer(&mut doc, &a.path, v.clone()).map_err(|e| err(&field, e))?;
+                coopsim_api::scenario_from_value(doc).map_err(|e| err(&field, e.to_string()))?;
             }
         }
     }
-    let mut runs = Vec::with_capacity(total);
-    let mut index = vec![0usize; axes.len()];
-    for _ in 0..total {
-        let mut doc = base.clone();
-        let values: Vec<Value> = axes
-            .iter()
-            .zip(&index)
-            .map(|(a, &k)| a.values[k].clone())
-            .collect();
-        for (a, v) in axes.iter().zip(&values) {
-            set_pointer(&mut doc, &a.path, v.clone()).expect("checked path");
-        }
-        // Combinations can still clash (e.g. dt with duration): that is the user's grid.
-        let scenario = compile(doc);
-        if let Err(e) = &scenario {
-            let at = values
-                .iter()
-                .map(|v| v.to_string())
-                .collect::<Vec<_>>()
-                .join(", ");
-            return Err(err(
-                "/sweep/grid",
-                format!("the run at ({at}) is invalid: {e}"),
-            ));
-        }
-        runs.push(SweepRun { values, scenario });
-        for k in (0..axes.len()).rev() {
-            index[k] += 1;
-            if index[k] < axes[k].values.len() {
-                break;
-            }
-            index[k] = 0;
-        }
-    }
-    Ok((parameters, runs))
+    Ok((
+        parameters,
+        Design::Grid(axes.iter().map(|a| a.values.clone()).collect()),
+    ))
 }
 
-fn compile(doc: Value) -> Result<Scenario, String> {
-    let s = coopsim_api::scenario_from_value(doc).map_err(|e| e.to_string())?;
-    Simulation::new(&s).map_err(|e| e.to_string())?;
-    Ok(s)
-}
-
-fn expand_monte_carlo(
+fn plan_monte_carlo(
     base: &Value,
     mc: &MonteCarloSpec,
     max_runs: usize,
-) -> Result<Expanded, ValidationErrors> {
+) -> Result<(Vec<String>, Design), ValidationErrors> {
     let at = "/sweep/monte_carlo";
     if mc.samples == 0 || mc.samples as usize > max_runs {
         return Err(err(
@@ -413,9 +581,8 @@ fn expand_monte_carlo(
         }
     }
     let mut rng = Rng::new(mc.seed);
-    let mut runs = Vec::with_capacity(mc.samples as usize);
+    let mut draws = Vec::with_capacity(mc.samples as usize);
     for _ in 0..mc.samples {
-        let mut doc = base.clone();
         let mut values = Vec::with_capacity(mc.perturbations.len());
         for (p, &b) in mc.perturbations.iter().zip(&bases) {
             let draw = match p.distribution {
@@ -432,14 +599,11 @@ fn expand_monte_carlo(
                 PerturbationMode::Add => b + draw,
                 PerturbationMode::Scale => b * draw,
             };
-            let v = serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number);
-            set_pointer(&mut doc, &p.path, v.clone()).expect("checked path");
-            values.push(v);
+            values.push(serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number));
         }
-        let scenario = compile(doc).map_err(|e| format!("invalid drawn scenario: {e}"));
-        runs.push(SweepRun { values, scenario });
+        draws.push(values);
     }
-    Ok((parameters, runs))
+    Ok((parameters, Design::Draws(draws)))
 }
 
 /// The summary quantities of a run for the sweep table.

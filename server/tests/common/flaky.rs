@@ -1,0 +1,114 @@
+//! A store that fails on demand: the real SQLite file behind switches that make its
+//! calls fail as a full or broken disk would.
+
+use coopsim_api::{JobError, JobStatus, Progress};
+use coopsim_server::store::{
+    JobRecord, JobStore, NewJob, Outcome, SqliteStore, Started, StoreError, StoreResult,
+};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering::SeqCst};
+
+/// The SQLite store, with switches that make calls fail as a full disk would.
+pub struct Flaky {
+    inner: SqliteStore,
+    /// `start` fails.
+    pub start: AtomicBool,
+    /// `finish` with a result fails (a result larger than the store takes).
+    pub results: AtomicBool,
+    /// Every write fails.
+    pub writes: AtomicBool,
+    /// Every call fails.
+    pub all: AtomicBool,
+}
+
+impl Flaky {
+    pub fn open(path: &std::path::Path) -> Arc<Flaky> {
+        Arc::new(Flaky {
+            inner: SqliteStore::open(path).unwrap(),
+            start: AtomicBool::new(false),
+            results: AtomicBool::new(false),
+            writes: AtomicBool::new(false),
+            all: AtomicBool::new(false),
+        })
+    }
+    fn check(&self, write: bool) -> StoreResult<()> {
+        if self.all.load(SeqCst) || (write && self.writes.load(SeqCst)) {
+            return Err(StoreError("disk I/O error (test)".into()));
+        }
+        Ok(())
+    }
+}
+
+impl JobStore for Flaky {
+    fn insert(&self, job: &NewJob, now_ms: i64) -> StoreResult<JobRecord> {
+        self.check(true)?;
+        self.inner.insert(job, now_ms)
+    }
+    fn get(&self, id: u64) -> StoreResult<Option<JobRecord>> {
+        self.check(false)?;
+        self.inner.get(id)
+    }
+    fn list(
+        &self,
+        status: Option<JobStatus>,
+        limit: u32,
+        offset: u64,
+    ) -> StoreResult<(Vec<JobRecord>, u64)> {
+        self.check(false)?;
+        self.inner.list(status, limit, offset)
+    }
+    fn start(&self, id: u64, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {
+        self.check(true)?;
+        if self.start.load(SeqCst) {
+            return Err(StoreError("database is locked (test)".into()));
+        }
+        self.inner.start(id, now_ms, max_attempts)
+    }
+    fn finish(&self, id: u64, o: Outcome, p: &Progress, now_ms: i64) -> StoreResult<bool> {
+        self.check(true)?;
+        if matches!(o, Outcome::Succeeded { .. }) && self.results.load(SeqCst) {
+            return Err(StoreError("string or blob too big (test)".into()));
+        }
+        self.inner.finish(id, o, p, now_ms)
+    }
+    fn fail(&self, id: u64, error: &JobError, now_ms: i64) -> StoreResult<bool> {
+        self.check(true)?;
+        self.inner.fail(id, error, now_ms)
+    }
+    fn cancel_queued(&self, id: u64, now_ms: i64) -> StoreResult<bool> {
+        self.check(true)?;
+        self.inner.cancel_queued(id, now_ms)
+    }
+    fn requeue(&self, id: u64) -> StoreResult<()> {
+        self.check(true)?;
+        self.inner.requeue(id)
+    }
+    fn recover(&self) -> StoreResult<Vec<u64>> {
+        self.check(true)?;
+        self.inner.recover()
+    }
+    fn result(&self, id: u64) -> StoreResult<Option<String>> {
+        self.check(false)?;
+        self.inner.result(id)
+    }
+    fn put_sweep_row(&self, job: u64, index: u32, row: &str) -> StoreResult<bool> {
+        self.check(true)?;
+        self.inner.put_sweep_row(job, index, row)
+    }
+    fn sweep_rows(&self, job: u64) -> StoreResult<Vec<(u32, String)>> {
+        self.check(false)?;
+        self.inner.sweep_rows(job)
+    }
+    fn delete(&self, id: u64) -> StoreResult<bool> {
+        self.check(true)?;
+        self.inner.delete(id)
+    }
+    fn counts(&self) -> StoreResult<Vec<(JobStatus, u64)>> {
+        self.check(false)?;
+        self.inner.counts()
+    }
+    fn prune(&self, keep: u64) -> StoreResult<u64> {
+        self.check(true)?;
+        self.inner.prune(keep)
+    }
+}
