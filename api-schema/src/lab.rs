@@ -224,10 +224,8 @@ pub fn parse_lab(text: &str) -> Result<Lab, crate::ValidationErrors> {
             format!("the lab is not valid JSON: {e}"),
         ))
     })?;
-    serde_path_to_error::deserialize(value).map_err(|e| {
-        let pointer = crate::error::pointer_from_path(e.path());
-        ValidationErrors::one(FieldError::new(pointer, e.into_inner().to_string()))
-    })
+    serde_path_to_error::deserialize(value)
+        .map_err(|e| ValidationErrors::one(crate::error::field_error_from(e)))
 }
 
 /// Version tag of a student's exported progress file.

@@ -44,10 +44,8 @@ pub fn scenario_from_value(value: serde_json::Value) -> Result<Scenario, Validat
         }
         other => other,
     };
-    let scenario: Scenario = serde_path_to_error::deserialize(value).map_err(|e| {
-        let pointer = error::pointer_from_path(e.path());
-        ValidationErrors::one(FieldError::new(pointer, e.into_inner().to_string()))
-    })?;
+    let scenario: Scenario = serde_path_to_error::deserialize(value)
+        .map_err(|e| ValidationErrors::one(error::field_error_from(e)))?;
     scenario.validate()?;
     Ok(scenario)
 }

@@ -206,14 +206,23 @@ impl<'de> Deserialize<'de> for ArmModelSpec {
                 }
                 let is_urdf = entries.keys().any(|k| URDF_KEYS.contains(&k.as_str()));
                 let value = serde_json::Value::Object(entries);
+                // The inner deserializer's path goes into the message, for
+                // `error::field_error_from` to put it back into the field's pointer.
+                let inner = |e: serde_path_to_error::Error<serde_json::Error>| {
+                    let path = crate::error::pointer_from_path(e.path());
+                    de::Error::custom(crate::error::message_with_inner_path(
+                        &path,
+                        &e.into_inner().to_string(),
+                    ))
+                };
                 if is_urdf {
-                    UrdfModelSpec::deserialize(value)
+                    serde_path_to_error::deserialize::<_, UrdfModelSpec>(value)
                         .map(|u| ArmModelSpec::Urdf(Box::new(u)))
-                        .map_err(de::Error::custom)
+                        .map_err(inner)
                 } else {
-                    RobotSpec::deserialize(value)
+                    serde_path_to_error::deserialize::<_, RobotSpec>(value)
                         .map(|r| ArmModelSpec::Dh(Box::new(r)))
-                        .map_err(de::Error::custom)
+                        .map_err(inner)
                 }
             }
         }

@@ -201,10 +201,8 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonBody<T> {
             )
         })?;
         let t = serde_path_to_error::deserialize(value).map_err(|e| {
-            let field = coopsim_api::error::pointer_from_path(e.path());
-            ApiError::validation(ValidationErrors::one(FieldError::new(
-                field,
-                e.into_inner().to_string(),
+            ApiError::validation(ValidationErrors::one(coopsim_api::error::field_error_from(
+                e,
             )))
         })?;
         Ok(JsonBody(t))

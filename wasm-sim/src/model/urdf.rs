@@ -34,7 +34,7 @@
 use super::{ArmModel, ArmSource, Body, Joint, JointGeometry, JointType};
 use crate::dynamics::spatial::*;
 use coopsim_api::FieldError;
-use coopsim_api::error::escape_token;
+use coopsim_api::error::{MAX_MAGNITUDE, escape_token};
 use std::collections::{BTreeMap, HashMap};
 
 /// Most XML nodes accepted in one document (a Panda description has 600).
@@ -176,17 +176,54 @@ fn position(text: &str, i: usize) -> String {
 }
 
 struct Reader<'a, 'input> {
-    doc: &'a roxmltree::Document<'input>,
+    text: &'input str,
+    /// The byte offset of the start of each line of `text`, found once: roxmltree's
+    /// `text_pos_at` scans the document from its start at every call, which made reading
+    /// a URDF quadratic in its size (a line number is kept for every link and joint).
+    line_starts: Vec<usize>,
+    _doc: std::marker::PhantomData<&'a roxmltree::Document<'input>>,
+}
+
+/// A 1-based line and column (in characters), as roxmltree's `TextPos`.
+struct Pos {
+    row: u32,
+    col: u32,
 }
 
 impl<'a, 'input> Reader<'a, 'input> {
+    fn new(doc: &'a roxmltree::Document<'input>) -> Self {
+        let text = doc.input_text();
+        let line_starts = std::iter::once(0)
+            .chain(text.match_indices('\n').map(|(i, _)| i + 1))
+            .collect();
+        Reader {
+            text,
+            line_starts,
+            _doc: std::marker::PhantomData,
+        }
+    }
+
+    /// The line and column of byte offset `at`.
+    fn pos(&self, at: usize) -> Pos {
+        let line = self.line_starts.partition_point(|&s| s <= at).max(1) - 1;
+        let start = self.line_starts.get(line).copied().unwrap_or(0);
+        let col = self
+            .text
+            .get(start..at)
+            .map_or(0, |before| before.chars().count());
+        Pos {
+            row: u32::try_from(line + 1).unwrap_or(u32::MAX),
+            col: u32::try_from(col + 1).unwrap_or(u32::MAX),
+        }
+    }
+
     fn line(&self, node: roxmltree::Node) -> u32 {
-        self.doc.text_pos_at(node.range().start).row
+        self.pos(node.range().start).row
     }
 
     /// `<tag name="..."> (line L)` for messages.
     fn at(&self, node: roxmltree::Node) -> String {
-        let pos = self.doc.text_pos_at(node.range().start);
+        let pos = self.pos(node.range().start);
         match node.attribute("name") {
             Some(name) => format!(
                 "<{} name=\"{name}\"> (line {}, column {})",
@@ -229,7 +266,11 @@ impl<'a, 'input> Reader<'a, 'input> {
 
     fn number(&self, node: roxmltree::Node, attr: &str, text: &str) -> Result<f64, String> {
         match text.trim().parse::<f64>() {
-            Ok(v) if v.is_finite() => Ok(v),
+            Ok(v) if v.is_finite() && v.abs() <= MAX_MAGNITUDE => Ok(v),
+            Ok(v) if v.is_finite() => Err(format!(
+                "{}: {attr}=\"{text}\" is beyond the largest magnitude accepted, {MAX_MAGNITUDE:e} (SI units)",
+                self.at(node)
+            )),
             _ => Err(format!(
                 "{}: {attr}=\"{text}\" is not a finite number",
                 self.at(node)
@@ -472,7 +513,7 @@ impl UrdfRobot {
         };
         let doc = roxmltree::Document::parse_with_options(text, opts)
             .map_err(|e| parse_error(text, e))?;
-        let r = Reader { doc: &doc };
+        let r = Reader::new(&doc);
         let root = doc.root_element();
         if root.tag_name().name() != "robot" {
             return Err(format!("the root element is {}, not <robot>", r.at(root)));
@@ -530,19 +571,39 @@ impl UrdfRobot {
             parent_joint[c] = Some(k);
             child_joints[p].push(k);
         }
-        // Every link has at most one parent; a cycle is then a path upward that never ends.
+        // Every link has at most one parent; a cycle is then a path upward that never
+        // ends. Each link is walked once: a walk stops at a root (the path is acyclic)
+        // or at a link an earlier walk proved acyclic; meeting its own walk is a cycle.
+        let parent_link: Vec<Option<usize>> = parent_joint
+            .iter()
+            .map(|pj| pj.and_then(|j| link_index.get(&joints[j].parent).copied()))
+            .collect();
+        // 0: not seen, 1 + s: on the walk started at s, usize::MAX: acyclic.
+        let mut mark = vec![0usize; links.len()];
         for start in 0..links.len() {
             let mut link = start;
-            for _ in 0..=links.len() {
-                match parent_joint[link] {
-                    None => break,
-                    Some(j) => link = link_index[&joints[j].parent],
+            loop {
+                if mark[link] == usize::MAX {
+                    break;
                 }
-                if link == start {
+                if mark[link] == start + 1 {
                     return Err(format!(
                         "the joints form a cycle through link {:?}; a URDF is a tree",
-                        links[start].name
+                        links[link].name
                     ));
+                }
+                mark[link] = start + 1;
+                match parent_link[link] {
+                    None => break,
+                    Some(p) => link = p,
+                }
+            }
+            let mut link = start;
+            while mark[link] != usize::MAX {
+                mark[link] = usize::MAX;
+                match parent_link[link] {
+                    None => break,
+                    Some(p) => link = p,
                 }
             }
         }
@@ -669,7 +730,9 @@ impl UrdfRobot {
     }
 
     /// Adds link `link` (pose `x` in the body frame) and everything below it that is not
-    /// the chain's next joint into `body`.
+    /// the chain's next joint into `body`, in depth-first pre-order (the order of the
+    /// document). Walked with an explicit stack, not recursion: a URDF may hang thousands
+    /// of links below one link, deeper than a thread's stack would take.
     #[allow(clippy::too_many_arguments)]
     fn merge_subtree(
         &self,
@@ -681,53 +744,60 @@ impl UrdfRobot {
         names: &mut Vec<String>,
         warnings: &mut Vec<String>,
     ) {
-        let l = &self.links[link];
-        names.push(l.name.clone());
-        if let Some(inertial) = &l.inertial {
-            let frame = x.compose(&inertial.origin);
-            let part = Body {
-                mass: inertial.mass,
-                com: Vec3::zeros(),
-                inertia: inertial.inertia,
-            }
-            .transformed(&frame);
-            *body = body.merged(&part);
+        // A link to add, or a joint (with its parent link's pose) to follow.
+        enum Item {
+            Link(usize, Frame),
+            Joint(usize, Frame),
         }
-        for &jk in &self.child_joints[link] {
-            if Some(jk) == stop_joint {
-                continue;
+        let mut stack = vec![Item::Link(link, x)];
+        while let Some(item) = stack.pop() {
+            match item {
+                Item::Link(link, x) => {
+                    let l = &self.links[link];
+                    names.push(l.name.clone());
+                    if let Some(inertial) = &l.inertial {
+                        let frame = x.compose(&inertial.origin);
+                        let part = Body {
+                            mass: inertial.mass,
+                            com: Vec3::zeros(),
+                            inertia: inertial.inertia,
+                        }
+                        .transformed(&frame);
+                        *body = body.merged(&part);
+                    }
+                    // Reversed: the first child joint is popped (followed) first.
+                    for &jk in self.child_joints[link].iter().rev() {
+                        if Some(jk) != stop_joint {
+                            stack.push(Item::Joint(jk, x));
+                        }
+                    }
+                }
+                Item::Joint(jk, x) => {
+                    let j = &self.joints[jk];
+                    let value = locked.get(&j.name).copied().unwrap_or(0.0);
+                    if matches!(j.kind, UrdfJointType::Floating | UrdfJointType::Planar) {
+                        warnings.push(format!(
+                            "{} joint {:?} below the chain is held at its zero pose; its links are merged into the arm",
+                            j.kind.name(),
+                            j.name
+                        ));
+                    }
+                    if let Some(m) = &j.mimic
+                        && !locked.contains_key(&j.name)
+                        && let Some(&master) = locked.get(&m.joint)
+                        && master != 0.0
+                    {
+                        warnings.push(format!(
+                            "joint {:?} mimics {:?} (locked at {master}) but is itself locked at 0: a mimic is not applied to locked joints; name {:?} in locked_joints to hold it elsewhere",
+                            j.name, m.joint, j.name
+                        ));
+                    }
+                    // The chain's next moving joint may lie below a fixed or locked joint
+                    // of the chain: it is looked for at every depth (`stop_joint`).
+                    let child = self.link_index[&j.child];
+                    stack.push(Item::Link(child, x.compose(&self.held(j, value))));
+                }
             }
-            let j = &self.joints[jk];
-            let value = locked.get(&j.name).copied().unwrap_or(0.0);
-            if matches!(j.kind, UrdfJointType::Floating | UrdfJointType::Planar) {
-                warnings.push(format!(
-                    "{} joint {:?} below the chain is held at its zero pose; its links are merged into the arm",
-                    j.kind.name(),
-                    j.name
-                ));
-            }
-            if let Some(m) = &j.mimic
-                && !locked.contains_key(&j.name)
-                && let Some(&master) = locked.get(&m.joint)
-                && master != 0.0
-            {
-                warnings.push(format!(
-                    "joint {:?} mimics {:?} (locked at {master}) but is itself locked at 0: a mimic is not applied to locked joints; name {:?} in locked_joints to hold it elsewhere",
-                    j.name, m.joint, j.name
-                ));
-            }
-            let child = self.link_index[&j.child];
-            // The chain's next moving joint may lie below a fixed or locked joint of the
-            // chain: keep looking for it at every depth.
-            self.merge_subtree(
-                child,
-                x.compose(&self.held(j, value)),
-                stop_joint,
-                locked,
-                body,
-                names,
-                warnings,
-            );
         }
     }
 
@@ -915,19 +985,21 @@ impl UrdfRobot {
         }
         // `x` is now the tip link in the last body frame.
         let tool = x.compose(&tool);
+        let in_arm: std::collections::HashSet<&str> =
+            body_links.iter().flatten().map(String::as_str).collect();
         for (link_k, l) in self.links.iter().enumerate() {
-            if let Some(inertial) = &l.inertial {
+            if let Some(inertial) = &l.inertial
+                && in_arm.contains(l.name.as_str())
+            {
                 let e = inertial.inertia.symmetric_eigen().eigenvalues;
                 let (a, b, c) = (e[0], e[1], e[2]);
                 let slack = 1e-12 * (a.abs() + b.abs() + c.abs()).max(1e-300);
-                let in_arm = body_links.iter().any(|names| names.contains(&l.name));
-                if in_arm
-                    && (a < -slack
-                        || b < -slack
-                        || c < -slack
-                        || a + b < c - slack
-                        || a + c < b - slack
-                        || b + c < a - slack)
+                if a < -slack
+                    || b < -slack
+                    || c < -slack
+                    || a + b < c - slack
+                    || a + c < b - slack
+                    || b + c < a - slack
                 {
                     warnings.push(format!(
                         "link {:?} (line {}): principal inertias ({a:.6e}, {b:.6e}, {c:.6e}) kg m^2 are not those of a rigid body (a negative value or the triangle inequality violated); kept as given",
