@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what a fresh machine lacks (idempotent; each step is skipped when done):
 #   base: the wasm32 target, wasm-bindgen-cli matching Cargo.lock, web/node_modules
-#         (wasm-opt 132 and playwright-core, pinned in web/package-lock.json);
+#         (wasm-opt 132, playwright-core, katex and axe-core, pinned in web/package-lock.json;
+#         npm ci again whenever an installed package differs from the lockfile);
 #   test: also Debian's chromium and chromium-driver (the browser tests) and wrk.
 # Usage: bash scripts/setup.sh [base|test]
 set -euo pipefail
@@ -14,7 +15,26 @@ if ! wasm-bindgen --version 2>/dev/null | grep -qx "wasm-bindgen $WBG_VER"; then
   # Not --locked: the registry mirror lacks a dependency locked by that release.
   cargo install wasm-bindgen-cli --version "$WBG_VER"
 fi
-if [ ! -x web/node_modules/.bin/wasm-opt ] || [ ! -d web/node_modules/playwright-core ]; then
+# npm ci when web/node_modules differs from web/package-lock.json: a package missing or at
+# another version (a machine whose node_modules predates katex or axe-core gets them).
+node_modules_stale() {
+  [ -x web/node_modules/.bin/wasm-opt ] || return 0
+  node -e '
+    const fs = require("fs");
+    const lock = JSON.parse(fs.readFileSync("web/package-lock.json", "utf8")).packages;
+    for (const [key, want] of Object.entries(lock)) {
+      if (!key.startsWith("node_modules/")) continue;
+      let got = null;
+      try { got = JSON.parse(fs.readFileSync(`web/${key}/package.json`, "utf8")).version; } catch (e) {}
+      if (got === null && want.optional) continue;
+      if (got !== want.version) {
+        console.error(`web/${key}: ${got ?? "missing"}, web/package-lock.json has ${want.version}: npm ci`);
+        process.exit(0);
+      }
+    }
+    process.exit(1);'
+}
+if node_modules_stale; then
   (cd web && npm ci --no-audit --no-fund)
 fi
 if [ "$what" = test ]; then
