@@ -81,6 +81,21 @@ function rpyFromQuat(q) {
   const yaw = Math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z));
   return [roll, pitch, yaw].map((a) => a / DEG);
 }
+// The rotation of a unit quaternion as an angle in [0, 360] degrees and a unit axis:
+// angle = 2 atan2(|(x, y, z)|, w). The axis of a zero rotation is undefined: `fallback`.
+function angleAxisFromQuat(q, fallback) {
+  const s = Math.hypot(q.x, q.y, q.z);
+  const angle = (2 * Math.atan2(s, q.w)) / DEG;
+  return { angle, axis: s > 1e-12 ? [q.x / s, q.y / s, q.z / s] : fallback.slice() };
+}
+function quatFromAngleAxis(angleDeg, axis) {
+  const h = (angleDeg * DEG) / 2;
+  const n = Math.hypot(...axis);
+  return { w: Math.cos(h), x: (Math.sin(h) * axis[0]) / n, y: (Math.sin(h) * axis[1]) / n, z: (Math.sin(h) * axis[2]) / n };
+}
+// The axis the Q_rd fields use while the rotation is zero (and so has no axis of its own).
+let qrdAxis = [0, 0, 1];
+
 function quatRotate(q, v) {
   const [w, x, y, z] = q;
   const tx = 2 * (y * v[2] - z * v[1]), ty = 2 * (z * v[0] - x * v[2]), tz = 2 * (x * v[1] - y * v[0]);
@@ -498,9 +513,10 @@ function fillForm() {
     else if (kind === 'linkscale') {
       const s = c.gravity_compensation.link_mass_scale;
       el.value = s && s.every((x) => x === s[0]) ? fmt(s[0]) : s ? 'mixed (see JSON)' : '1';
-    } else if (kind === 'qrd') {
-      const q = scenario.setpoint.q_rd;
-      el.value = fmt((2 * Math.atan2(q.z, q.w) * 180) / Math.PI);
+    } else if (kind === 'qrd' || kind === 'qrdaxis') {
+      const r = angleAxisFromQuat(scenario.setpoint.q_rd, qrdAxis);
+      qrdAxis = r.axis;
+      el.value = kind === 'qrd' ? fmtAngle(r.angle) : r.axis.map(fmtAngle).join(', ');
     } else if (kind === 'ffmode') el.value = c.force_feedback ? c.force_feedback.mode : 'none';
     else if (kind === 'ffvec') {
       el.value = c.force_feedback ? c.force_feedback[el.dataset.key].map(fmt).join(', ') : '';
@@ -567,9 +583,20 @@ function applyField(el) {
       return null;
     }
     case 'qrd': {
+      // A new angle about the axis the field shows.
       if (v === '' || !Number.isFinite(num)) return `not a number: "${v}"`;
-      const h = (num * Math.PI) / 360;
-      scenario.setpoint.q_rd = { w: Math.cos(h), x: 0, y: 0, z: Math.sin(h) };
+      scenario.setpoint.q_rd = quatFromAngleAxis(num, angleAxisFromQuat(scenario.setpoint.q_rd, qrdAxis).axis);
+      return null;
+    }
+    case 'qrdaxis': {
+      // A new axis (any length but zero) for the angle the field shows.
+      const xs = parseList(v);
+      if (xs.length !== 3 || xs.some((x) => !Number.isFinite(x))) return `give 3 numbers, got ${xs.length}`;
+      if (Math.hypot(...xs) < 1e-12) return 'the axis must not be zero';
+      const n = Math.hypot(...xs);
+      qrdAxis = xs.map((x) => x / n);
+      scenario.setpoint.q_rd = quatFromAngleAxis(angleAxisFromQuat(scenario.setpoint.q_rd, qrdAxis).angle, qrdAxis);
+      $('q_rd_axis').value = qrdAxis.map(fmtAngle).join(', ');
       return null;
     }
     case 'ffmode':
@@ -700,17 +727,31 @@ function fieldFor(pointer) {
   return null;
 }
 
+// The form's messages (not the sweep panel's: it has its own, see sweepGrid).
 function clearErrors() {
-  document.querySelectorAll('.field-error').forEach((e) => e.remove());
-  document.querySelectorAll('.invalid').forEach((e) => e.classList.remove('invalid'));
+  document.querySelectorAll('.field-error').forEach((e) => { if (!e.closest('#sweep-panel')) e.remove(); });
+  document.querySelectorAll('.invalid, [aria-invalid]').forEach((e) => { if (!e.closest('#sweep-panel')) unmarkInvalid(e); });
   $('errors').textContent = '';
 }
 
+function unmarkInvalid(el) {
+  el.classList.remove('invalid');
+  el.removeAttribute('aria-invalid');
+  el.removeAttribute('aria-describedby');
+}
+
+// A message next to a field: the field is marked invalid, and the message is its
+// description for assistive technology (aria-invalid, aria-describedby).
+let fieldErrorCount = 0;
 function showFieldError(el, message) {
   el.classList.add('invalid');
   const p = document.createElement('p');
   p.className = 'field-error';
   p.textContent = message;
+  fieldErrorCount += 1;
+  p.id = `field-error-${fieldErrorCount}`;
+  el.setAttribute('aria-invalid', 'true');
+  el.setAttribute('aria-describedby', [el.getAttribute('aria-describedby'), p.id].filter(Boolean).join(' '));
   // Errors about the object's pose belong to the whole set-up section.
   const anchor = el.id === 'pose0-pos' && message.includes('object.pose0') ? $('pose0-fields')
     : el.closest('.sigma') || el.closest('.modes') || el.closest('label') || el;
@@ -752,10 +793,28 @@ function check() {
   return errors.length === 0;
 }
 
+// The URL carries the last valid scenario. A slider drag fires an input event per step
+// and Safari allows 100 history.replaceState calls per 30 s (then it throws), so the URL
+// is rewritten once the edits pause for this long (and at once when the page is left).
+const URL_UPDATE_DELAY_MS = 300;
+let urlTimer = null;
+let pendingHash = null;
+function flushUrl() {
+  clearTimeout(urlTimer);
+  urlTimer = null;
+  if (pendingHash !== null) history.replaceState(null, '', pendingHash);
+  pendingHash = null;
+}
+function scheduleUrl() {
+  pendingHash = `#scenario=${encodeScenario(scenario)}`;
+  clearTimeout(urlTimer);
+  urlTimer = setTimeout(flushUrl, URL_UPDATE_DELAY_MS);
+}
+
 function onScenarioChanged() {
   const ok = check();
   if (ok) {
-    history.replaceState(null, '', `#scenario=${encodeScenario(scenario)}`);
+    scheduleUrl();
     $('scenario-json').value = JSON.stringify(scenario, null, 2);
     // Fields that show compiled values (the object's pose while q0 is given, the counts).
     fillDerived();
@@ -822,6 +881,7 @@ function showResult(text, source, extra, scenarioText) {
   fitView(resultSkeleton);
   scrubTo(view.samples() - 1, false);
   showSummary(result);
+  showCaptions(result);
   if (resultArms) showInitialConfiguration(resultArms, `the ${source === 'local' ? 'browser' : 'server'} run`);
   $('download-json').disabled = false;
   $('download-csv').disabled = false;
@@ -844,6 +904,26 @@ function drawPlots(cursor) {
   for (const [id, kind] of [['plot-abs', 'abs-errors'], ['plot-rel', 'rel-errors'], ['plot-hint', 'internal-forces'], ['plot-lyapunov', 'lyapunov']]) {
     view.draw(fitCanvas($(id)), kind, cursor);
   }
+}
+
+// Each plot's text alternative (its caption): what it shows and the final values.
+function showCaptions(r) {
+  const s = r.series;
+  if (!s || s.length === 0) return;
+  const last = s[s.length - 1];
+  const f = r.summary.final;
+  const e = (x) => x.toExponential(3);
+  const span = `t = ${fmt(s[0].t)} to ${fmt(last.t)} s, ${s.length} samples`;
+  const peak = (key) => Math.max(...s.map((x) => x[key]));
+  $('plot-abs-caption').textContent = `Absolute errors against time (${span}): position error |p_ad − p_a| `
+    + `${e(last.abs_pos_err_norm)} m at the end (largest ${e(peak('abs_pos_err_norm'))} m), orientation error angle ${e(last.abs_ori_err_angle)} rad at the end (largest ${e(peak('abs_ori_err_angle'))} rad).`;
+  $('plot-rel-caption').textContent = `Relative errors against time (${span}): position error |p_rd − p_r| `
+    + `${e(last.rel_pos_err_norm)} m at the end (largest ${e(peak('rel_pos_err_norm'))} m), orientation error angle ${e(last.rel_ori_err_angle)} rad at the end (largest ${e(peak('rel_ori_err_angle'))} rad).`;
+  const p = r.summary.prediction;
+  const vec = (v) => `(${v.map((x) => x.toPrecision(4)).join(', ')})`;
+  $('plot-hint-caption').textContent = `Internal forces and moments against time (${span}): at the end f_int = ${vec(f.h_int.slice(0, 3))} N, `
+    + `μ_int = ${vec(f.h_int.slice(3))} N m${p ? `; predicted (${p.method.replace(/_/g, ' ')}) f_int = ${vec(p.h_int.slice(0, 3))} N, μ_int = ${vec(p.h_int.slice(3))} N m` : ''}.`;
+  $('plot-lyapunov-caption').textContent = `The Lyapunov function V against time (${span}): from ${e(s[0].lyapunov)} J to ${e(last.lyapunov)} J at the end.`;
 }
 
 const escapeHtml = (t) => String(t).replace(/[&<>"]/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;' }[c]));
@@ -1133,20 +1213,68 @@ async function submitAndFollow(body) {
   if (r.status !== 202) throw new Error(await problemText(r));
   const job = await r.json();
   setStatus(`Job ${job.id} queued on the server…`);
+  return followJob(job.id);
+}
+
+// Following a job's event stream. After a dropped connection the browser reconnects by
+// itself (readyState CONNECTING); after an HTTP error or a wrong content type it closes
+// the stream (CLOSED), and the page opens a new one, waiting longer each time. A job's
+// stream starts with its current state (its progress, or its final status when it has
+// ended), so nothing is lost in between. Without a connection for SSE_GIVE_UP_MS the page
+// stops following and says so (the job itself goes on on the server).
+const SSE_RETRY_FIRST_MS = 500;
+const SSE_RETRY_MAX_MS = 4000;
+// Long enough for a server restart, short enough that a user is not left waiting.
+const SSE_GIVE_UP_MS = 20000;
+
+function followJob(id) {
   return new Promise((resolve, reject) => {
-    const es = new EventSource(`v1/jobs/${job.id}/events`);
-    es.addEventListener('progress', (e) => {
-      const p = JSON.parse(e.data);
-      setProgress(p.fraction);
-      setStatus(`Job ${job.id} running on the server: ${(100 * p.fraction).toFixed(0)} %`);
-    });
-    es.addEventListener('status', (e) => {
-      es.close();
-      const j = JSON.parse(e.data);
-      if (j.status === 'succeeded') resolve(j);
-      else reject(new Error(`job ${j.id} ${j.status}${j.error ? `: ${j.error.message}` : ''}`));
-    });
-    es.onerror = () => { es.close(); reject(new Error('lost the event stream')); };
+    let es = null;
+    let retryMs = SSE_RETRY_FIRST_MS;
+    let retryTimer = null;
+    let giveUpTimer = null;
+    let done = false;
+    const stop = () => {
+      done = true;
+      clearTimeout(retryTimer);
+      clearTimeout(giveUpTimer);
+      if (es) es.close();
+    };
+    const giveUp = () => {
+      stop();
+      reject(new Error(`lost the event stream of job ${id}: no connection for ${SSE_GIVE_UP_MS / 1000} s. `
+        + `The job may still be running on the server: its status is at v1/jobs/${id}`));
+    };
+    const connect = () => {
+      retryTimer = null;
+      es = new EventSource(`v1/jobs/${id}/events`);
+      es.onopen = () => {
+        retryMs = SSE_RETRY_FIRST_MS;
+        clearTimeout(giveUpTimer);
+        giveUpTimer = null;
+      };
+      es.addEventListener('progress', (e) => {
+        const p = JSON.parse(e.data);
+        setProgress(p.fraction);
+        setStatus(`Job ${id} running on the server: ${(100 * p.fraction).toFixed(0)} %`);
+      });
+      es.addEventListener('status', (e) => {
+        stop();
+        const j = JSON.parse(e.data);
+        if (j.status === 'succeeded') resolve(j);
+        else reject(new Error(`job ${j.id} ${j.status}${j.error ? `: ${j.error.message}` : ''}`));
+      });
+      es.onerror = () => {
+        if (done) return;
+        if (giveUpTimer === null) giveUpTimer = setTimeout(giveUp, SSE_GIVE_UP_MS);
+        setStatus(`Job ${id}: the event stream was interrupted, reconnecting…`);
+        if (es.readyState === EventSource.CLOSED && retryTimer === null) {
+          retryTimer = setTimeout(connect, retryMs);
+          retryMs = Math.min(2 * retryMs, SSE_RETRY_MAX_MS);
+        }
+      };
+    };
+    connect();
   });
 }
 
@@ -1167,18 +1295,100 @@ async function runServer() {
   }
 }
 
+// A sweep's values: decimal numbers separated by commas or spaces. An empty entry (two
+// commas in a row), a word or a number out of range is refused with its position.
+const DECIMAL = /^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$/;
+function parseSweepValues(text) {
+  const t = text.trim();
+  if (t === '') return { error: 'give at least one value (numbers separated by commas)' };
+  const parts = t.split(/\s*[,;]\s*|\s+/);
+  const values = [];
+  for (const [k, part] of parts.entries()) {
+    if (part === '') return { error: `value ${k + 1} is empty (two commas in a row, or a comma at an end)` };
+    const x = Number(part);
+    if (!DECIMAL.test(part) || !Number.isFinite(x)) return { error: `value ${k + 1}, "${part}", is not a number` };
+    values.push(x);
+  }
+  return { values };
+}
+
+// The sweep's axes from its panel, each field's problem shown at the field; null when
+// one is wrong.
+function sweepGrid() {
+  clearSweepErrors();
+  const axes = [];
+  let ok = true;
+  for (const [pathId, valuesId, optional] of [['sweep-path', 'sweep-values', false], ['sweep-path-2', 'sweep-values-2', true]]) {
+    const path = $(pathId).value.trim();
+    const text = $(valuesId).value;
+    if (optional && path === '' && text.trim() === '') continue;
+    if (!path.startsWith('/')) {
+      showFieldError($(pathId), path === '' ? 'give the parameter as a JSON pointer, e.g. /controller/sigma/0' : `"${path}" is not a JSON pointer: it starts with /`);
+      ok = false;
+    } else if (axes.some((a) => a.path === path)) {
+      showFieldError($(pathId), `${path} is already the first parameter`);
+      ok = false;
+    }
+    const parsed = parseSweepValues(text);
+    if (parsed.error) { showFieldError($(valuesId), parsed.error); ok = false; }
+    axes.push({ path, values: parsed.values });
+  }
+  return ok ? axes : null;
+}
+
+function clearFieldError(el) {
+  for (const id of (el.getAttribute('aria-describedby') || '').split(' ')) if (id.startsWith('field-error-')) $(id)?.remove();
+  unmarkInvalid(el);
+}
+
+function clearSweepErrors() {
+  document.querySelectorAll('#sweep-panel .field-error').forEach((e) => e.remove());
+  document.querySelectorAll('#sweep-panel [aria-invalid]').forEach(unmarkInvalid);
+}
+
+// The sweep's plot against the parameter picked under "plot against", and its caption:
+// the plotted points as text.
+function drawSweep() {
+  const r = window.coopsimSweep;
+  if (!r) return;
+  const against = $('sweep-against');
+  const parameter = Math.min(Number(against.value) || 0, r.parameters.length - 1);
+  const quantity = $('sweep-quantity').value;
+  draw_sweep_plot(fitCanvas($('plot-sweep')), JSON.stringify(r), parameter, quantity);
+  const value = (summary) => {
+    const m = quantity.match(/^h_int_(\d)$/);
+    return m ? summary.h_int[Number(m[1])] : summary[quantity];
+  };
+  const rows = r.rows.filter((row) => row.summary).sort((a, b) => a.values[parameter] - b.values[parameter]);
+  const points = rows.map((row) => [row.values[parameter], value(row.summary)]);
+  const failed = r.rows.length - points.length;
+  window.coopsimSweepPlot = { parameter, path: r.parameters[parameter], quantity, points };
+  // Each point with the other parameters' values, so that the text tells the runs apart.
+  const others = (row) => r.parameters.map((p, k) => (k === parameter ? null : `${p} = ${fmt(row.values[k])}`)).filter(Boolean).join(', ');
+  $('plot-sweep-caption').textContent = `${quantity} against ${r.parameters[parameter]} (${points.length} runs${failed ? `, ${failed} failed` : ''}): `
+    + rows.map((row, k) => `${fmt(points[k][0])}${r.parameters.length > 1 ? ` (${others(row)})` : ''} → ${points[k][1].toPrecision(4)}`).join('; ');
+}
+
+// The "plot against" picker lists the sweep's parameters.
+function fillSweepAgainst(parameters) {
+  const sel = $('sweep-against');
+  const keep = Number(sel.value) || 0;
+  sel.replaceChildren(...parameters.map((p, k) => { const o = document.createElement('option'); o.value = String(k); o.textContent = p; return o; }));
+  sel.value = String(Math.min(keep, parameters.length - 1));
+}
+
 async function runSweep() {
   if (!check()) return;
-  const path = $('sweep-path').value.trim();
-  const values = parseList($('sweep-values').value);
+  const grid = sweepGrid();
+  if (!grid) { setStatus('The sweep is not submitted: see the messages at its fields.'); return; }
   $('run-sweep').disabled = true;
   try {
-    const job = await submitAndFollow({ sweep: { base: { scenario }, grid: [{ path, values }] }, label: 'browser sweep' });
+    const job = await submitAndFollow({ sweep: { base: { scenario }, grid }, label: 'browser sweep' });
     const r = await fetch(`v1/jobs/${job.id}/result`);
     if (!r.ok) throw new Error(await problemText(r));
-    const text = await r.text();
-    window.coopsimSweep = JSON.parse(text);
-    draw_sweep_plot(fitCanvas($('plot-sweep')), text, 0, $('sweep-quantity').value);
+    window.coopsimSweep = JSON.parse(await r.text());
+    fillSweepAgainst(window.coopsimSweep.parameters);
+    drawSweep();
     setStatus(`Sweep job ${job.id} done: ${window.coopsimSweep.succeeded} of ${window.coopsimSweep.runs} runs succeeded.`);
   } catch (e) {
     setStatus(`Sweep failed: ${e.message}`);
@@ -1263,9 +1473,11 @@ async function main() {
   $('cancel').addEventListener('click', cancelLocal);
   $('run-server').addEventListener('click', runServer);
   $('run-sweep').addEventListener('click', runSweep);
-  $('sweep-quantity').addEventListener('change', () => {
-    if (window.coopsimSweep) draw_sweep_plot(fitCanvas($('plot-sweep')), JSON.stringify(window.coopsimSweep), 0, $('sweep-quantity').value);
-  });
+  $('sweep-quantity').addEventListener('change', drawSweep);
+  $('sweep-against').addEventListener('change', drawSweep);
+  // The sweep's fields are checked when it is submitted; typing in a field takes its message
+  // away (checking on "change" would move the button under a click that blurs the field).
+  for (const id of ['sweep-path', 'sweep-values', 'sweep-path-2', 'sweep-values-2']) $(id).addEventListener('input', () => clearFieldError($(id)));
   $('scrub').addEventListener('input', () => scrubTo(Number($('scrub').value)));
   $('play').addEventListener('click', () => {
     if (!view) return;
@@ -1291,6 +1503,7 @@ async function main() {
     try { await navigator.clipboard.writeText(url); setStatus('Link copied.'); } catch (e) { setStatus(url); }
   });
   enableViewRotation();
+  window.addEventListener('pagehide', flushUrl);
   let resizeTimer = null;
   window.addEventListener('resize', () => {
     clearTimeout(resizeTimer);

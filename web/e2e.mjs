@@ -1,10 +1,15 @@
 // End-to-end test of the page in headless Chromium (Debian's /usr/bin/chromium, driven by
 // playwright-core) against the real server (`coopsim serve`). Checks: no console errors;
-// a local (wasm) run of a preset completes, draws non-blank plots, and equals the native
-// `coopsim run` of the same scenario to 1e-9; a server run round-trips; invalid input
-// shows the validator's message next to the field; arms of other robots (a Panda and a
-// UR5 equal native sample by sample; a URDF file picked for an arm, set up from the
-// object's pose; a malformed URDF's error with its line). Leaves screenshots in target/e2e/.
+// a local (wasm) run of a preset completes, draws non-blank plots with captions that give
+// the final values, and equals the native `coopsim run` of the same scenario in every
+// sample of every series; a server run round-trips, and survives a failed event stream
+// (reconnects; gives up after a bounded time with a visible message); sweeps validate
+// their values at the field and plot against the chosen parameter; invalid input shows the
+// validator's message next to the field (aria-invalid, aria-describedby); Q_rd shows its
+// true angle and axis; the URL follows slider drags debounced; axe-core finds no serious
+// or critical violation; arms of other robots (a Panda and a UR5 equal native sample by
+// sample; a URDF file picked for an arm, set up from the object's pose; a malformed URDF's
+// error with its line). Leaves screenshots in target/e2e/.
 //
 //   COOPSIM_BIN=target/debug/coopsim node web/e2e.mjs
 import { startServer, launchBrowser } from './harness.mjs';
@@ -16,10 +21,16 @@ import { fileURLToPath } from 'node:url';
 
 const root = join(dirname(fileURLToPath(import.meta.url)), '..');
 const bin = process.env.COOPSIM_BIN || join(root, 'target/debug/coopsim');
-// The browser and native runs execute the same Rust code; wasm and x86-64 floats agree
-// to the last bit except in libm functions (sin, cos, atan2...), so results may differ in
-// the last digits: 1e-9 is the issue's bound, far above that.
-const NATIVE_TOL = 1e-9;
+// The browser and native runs execute the same Rust code, and SPEC says wasm = native:
+// every number of every sample of every series is compared (issue 9, item 24), to 1e-12
+// relative to the number's size (and absolutely below 1). Not bit for bit: Rust's f64
+// sin, cos, atan2, acos call glibc natively and the libm crate (the musl port, inside
+// compiler-builtins) in wasm32, and the two differ in the last bit for 3 to 18 % of
+// arguments (measured over 10^6 random arguments). The first difference is at t = 0
+// (abs_ori_err_angle = 2 atan2(|v|, |w|), one ulp, with equal states); the largest over a
+// 5 s run was 1.8e-12 N absolute on h_ext of 30 N (6e-14 relative) for inconsistent_pd
+// and 8.6e-13 N m on a torque of 23 N m for panda_ur5. The check prints both measures.
+const NATIVE_TOL = 1e-12;
 // Plots are "drawn" when this many pixels are not white (the axes alone give thousands).
 const MIN_INK_PIXELS = 2000;
 const TIMEOUT_MS = 60000;
@@ -32,6 +43,13 @@ const LOCAL_RUN_BOUND_MS = 20000;
 // PUMA-only module, and the cuts that would reach 320 KB cost the simulation 7x in speed).
 // The guard stops further growth; it is not the target.
 const WASM_GZIP_BUDGET = 400 * 1024;
+// app.js's SSE_GIVE_UP_MS: how long the page tries to reconnect a job's event stream.
+const PAGE_SSE_GIVE_UP_MS = 20000;
+// Within that time the page retries with a backoff from 0.5 s to 4 s: about 8 attempts,
+// never a tight loop (this bound), and more than one (it did retry).
+const MAX_SSE_ATTEMPTS = 20;
+// Impacts of axe-core violations that fail the test (issue 9, item 21).
+const AXE_FAILING_IMPACTS = ['serious', 'critical'];
 
 let failures = 0;
 const results = [];
@@ -47,41 +65,65 @@ function nativeResult(scenario, tmp, full = false) {
   return JSON.parse(execFileSync(bin, args, { maxBuffer: 1 << 28 }).toString());
 }
 
-function maxDiff(a, b, path = '') {
-  if (typeof a === 'number' && typeof b === 'number') return [Math.abs(a - b), path];
+// The largest difference between two JSON values and where: |a - b|, or with `scaled`
+// |a - b| / max(1, |a|, |b|). Different shapes or non-numbers that differ: Infinity.
+function maxDiff(a, b, path = '', scaled = false) {
+  if (typeof a === 'number' && typeof b === 'number') {
+    return [Math.abs(a - b) / (scaled ? Math.max(1, Math.abs(a), Math.abs(b)) : 1), path];
+  }
   if (Array.isArray(a) && Array.isArray(b)) {
     if (a.length !== b.length) return [Infinity, `${path} (length)`];
-    return a.reduce((m, x, i) => { const d = maxDiff(x, b[i], `${path}/${i}`); return d[0] > m[0] ? d : m; }, [0, path]);
+    return a.reduce((m, x, i) => { const d = maxDiff(x, b[i], `${path}/${i}`, scaled); return d[0] > m[0] ? d : m; }, [0, path]);
   }
   if (a && b && typeof a === 'object' && typeof b === 'object' && !Array.isArray(a) && !Array.isArray(b)) {
     const keys = new Set([...Object.keys(a), ...Object.keys(b)]);
     let m = [0, path];
-    for (const k of keys) { const d = maxDiff(a[k], b[k], `${path}/${k}`); if (d[0] > m[0]) m = d; }
+    for (const k of keys) { const d = maxDiff(a[k], b[k], `${path}/${k}`, scaled); if (d[0] > m[0]) m = d; }
     return m;
   }
   return [a === b ? 0 : Infinity, path];
-}
-
-function compareFinal(name, got, want) {
-  const fields = ['h_int', 'ee_errors', 'abs_pos_err', 'abs_ori_err_angle', 'rel_pos_err', 'rel_ori_err_angle', 'q', 'lyapunov'];
-  let worst = [0, ''];
-  for (const f of fields) {
-    const d = maxDiff(got.summary.final[f], want.summary.final[f], `/summary/final/${f}`);
-    if (d[0] > worst[0]) worst = d;
-  }
-  const dp = maxDiff(got.summary.prediction?.h_int ?? null, want.summary.prediction?.h_int ?? null, '/summary/prediction/h_int');
-  if (dp[0] > worst[0]) worst = dp;
-  check(name, worst[0] <= NATIVE_TOL, `largest difference ${worst[0].toExponential(2)} at ${worst[1]}`);
 }
 
 // Every number of two results (every sample of every series, the summary, the arms),
 // except the wall-clock time.
 function compareAll(name, got, want) {
   const strip = (r) => ({ ...r, summary: { ...r.summary, wall_time_s: 0 } });
-  const d = maxDiff(strip(got), strip(want));
-  check(name, d[0] <= NATIVE_TOL && got.series.length === want.series.length,
-    `${got.series.length} samples; largest difference ${d[0].toExponential(2)} at ${d[1] || '-'}`);
+  const rel = maxDiff(strip(got), strip(want), '', true);
+  const abs = maxDiff(strip(got), strip(want));
+  check(name, rel[0] <= NATIVE_TOL && got.series.length > 1 && got.series.length === want.series.length,
+    `${got.series.length} samples; largest difference ${rel[0].toExponential(2)} relative at ${rel[1] || '-'}, ${abs[0].toExponential(2)} absolute at ${abs[1] || '-'}`);
 }
+
+// The page's URL carries the scenario shown in the JSON editor (it is rewritten once the
+// edits pause).
+async function urlCaughtUp(page) {
+  await page.waitForFunction(() => {
+    const m = location.hash.match(/^#scenario=(.+)$/);
+    if (!m) return false;
+    const bin = atob(m[1].replace(/-/g, '+').replace(/_/g, '/'));
+    const text = new TextDecoder().decode(Uint8Array.from(bin, (c) => c.charCodeAt(0)));
+    return JSON.stringify(JSON.parse(text)) === JSON.stringify(JSON.parse(document.getElementById('scenario-json').value));
+  }, null, { timeout: TIMEOUT_MS });
+}
+
+// A server run: resolves when its result is shown or the status says it failed.
+async function serverRunOutcome(page) {
+  await page.waitForFunction(() => (window.coopsimResult && window.coopsimResultSource === 'server')
+    || /failed/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS + PAGE_SSE_GIVE_UP_MS });
+  return page.evaluate(() => ({ result: window.coopsimResult, status: document.getElementById('status').textContent }));
+}
+
+// axe-core's serious and critical violations on the page as it is now. The script is
+// evaluated (not added as a <script>: the page's Content-Security-Policy forbids inline
+// scripts, and it stays as the server sends it).
+const axeSource = readFileSync(join(root, 'web/node_modules/axe-core/axe.min.js'), 'utf8');
+async function axeViolations(page) {
+  if (!(await page.evaluate(() => typeof window.axe === 'object'))) await page.evaluate(axeSource);
+  const violations = await page.evaluate(async () => (await window.axe.run(document, { resultTypes: ['violations'] })).violations
+    .map((v) => ({ id: v.id, impact: v.impact, help: v.help, nodes: v.nodes.map((n) => n.target.join(' ')).slice(0, 5) })));
+  return violations.filter((v) => AXE_FAILING_IMPACTS.includes(v.impact));
+}
+const describeViolations = (vs) => vs.map((v) => `${v.impact} ${v.id} (${v.help}): ${v.nodes.join(', ')}`).join(' | ') || 'none';
 
 async function inkPixels(page, id) {
   return page.evaluate((id) => {
@@ -96,10 +138,22 @@ async function inkPixels(page, id) {
 mkdirSync(join(root, 'target/e2e'), { recursive: true });
 const { proc, base, tmp } = await startServer(bin, root, TIMEOUT_MS);
 const context = await launchBrowser({ width: 1280, height: 1800 });
+// Counts the page's URL rewrites (the debounce check).
+await context.addInitScript(() => {
+  const replace = History.prototype.replaceState;
+  window.coopsimReplaceStateCalls = 0;
+  History.prototype.replaceState = function counted(...args) { window.coopsimReplaceStateCalls += 1; return replace.apply(this, args); };
+});
+let expectSseErrors = false;
 try {
   const page = await context.newPage();
   const consoleErrors = [];
-  page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
+  // While the event stream is made to fail on purpose, Chromium logs each refused stream.
+  page.on('console', (m) => {
+    if (m.type() !== 'error') return;
+    if (expectSseErrors && /EventSource|status of 503|events/.test(m.text())) return;
+    consoleErrors.push(m.text());
+  });
   page.on('pageerror', (e) => consoleErrors.push(String(e)));
   await page.goto(`${base}/`);
   await page.waitForFunction(() => window.coopsimReady === true, null, { timeout: TIMEOUT_MS });
@@ -130,8 +184,27 @@ try {
     const ink = await inkPixels(page, id);
     check(`#${id} is drawn`, ink > MIN_INK_PIXELS, `${ink} non-white pixels`);
   }
-  const native = nativeResult(scenario, tmp);
-  compareFinal('browser result equals native coopsim run (1e-9)', local, native);
+  compareAll('inconsistent_pd: browser equals native in every sample of every series (1e-12 relative)', local, nativeResult(scenario, tmp, true));
+  // Each plot's text alternative: a caption with the final values, its canvas's name.
+  const captions = await page.evaluate(() => Object.fromEntries(['plot-abs', 'plot-rel', 'plot-hint', 'plot-lyapunov']
+    .map((id) => [id, document.getElementById(`${id}-caption`)?.textContent ?? ''])));
+  const last = local.series[local.series.length - 1];
+  const e3 = (x) => x.toExponential(3);
+  const captionWants = {
+    'plot-abs': [e3(last.abs_pos_err_norm), e3(last.abs_ori_err_angle)],
+    'plot-rel': [e3(last.rel_pos_err_norm), e3(last.rel_ori_err_angle)],
+    'plot-hint': local.summary.final.h_int.map((x) => x.toPrecision(4)),
+    'plot-lyapunov': [e3(last.lyapunov)],
+  };
+  for (const [id, wants] of Object.entries(captionWants)) {
+    const named = await page.getByRole('img', { name: captions[id], exact: true }).count();
+    check(`#${id} has a caption with the final values, and it names the canvas`,
+      wants.every((w) => captions[id].includes(w)) && named === 1 && /at the end/.test(captions[id]), JSON.stringify(captions[id].slice(0, 160)));
+  }
+  check('the play button has an accessible name', (await page.getByRole('button', { name: 'play the motion' }).count()) === 1);
+  check('the progress bar has a label', (await page.getByRole('progressbar', { name: 'progress of the run' }).count()) === 1);
+  const axeAfterRun = await axeViolations(page);
+  check('axe-core: no serious or critical violation after a browser run', axeAfterRun.length === 0, describeViolations(axeAfterRun));
 
   // Σ = 0 makes the internal forces vanish (the newcomer's experiment).
   for (let k = 0; k < 6; k++) {
@@ -145,6 +218,30 @@ try {
   const hmax = Math.max(...filtered.map(Math.abs));
   const before = Math.max(...local.summary.final.h_int.map(Math.abs));
   check('Σ = 0 removes the internal forces', hmax < 1e-6 * Math.max(1, before), `|h_int| ${hmax.toExponential(2)} (was ${before.toFixed(3)})`);
+
+  // A slider drag (31 input events in one burst) rewrites the URL once, after the edits
+  // pause: not once per event (issue 9, item 18). Then Σ_fx goes back to 0 for the checks
+  // below.
+  await urlCaughtUp(page);
+  await page.evaluate(() => { window.coopsimReplaceStateCalls = 0; });
+  const dragEvents = await page.evaluate(() => {
+    const el = document.getElementById('sigma-0');
+    let n = 0;
+    for (let k = 40; k >= 10; k--) {
+      el.value = String((k % 21) * 0.05);
+      el.dispatchEvent(new Event('input', { bubbles: true }));
+      n += 1;
+    }
+    return n;
+  });
+  await urlCaughtUp(page);
+  const replaceCalls = await page.evaluate(() => window.coopsimReplaceStateCalls);
+  const draggedTo = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value).controller.sigma[0]);
+  check('a slider drag rewrites the URL once, debounced', replaceCalls === 1 && draggedTo === 0.5,
+    `${replaceCalls} history.replaceState calls for ${dragEvents} input events; Σ_fx ${draggedTo} in the URL`);
+  await page.fill('#sigma-0', '0');
+  await page.dispatchEvent('#sigma-0', 'input');
+  await urlCaughtUp(page);
 
   // Cancel stops a local run and leaves the page ready for the next one.
   await page.fill('#duration', '50');
@@ -167,8 +264,42 @@ try {
   await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'server', null, { timeout: TIMEOUT_MS });
   const server = await page.evaluate(() => window.coopsimResult);
   const scenario2 = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
-  compareFinal('server run equals native coopsim run', server, nativeResult(scenario2, tmp));
+  compareAll('server run equals native coopsim run in every sample (1e-12 relative)', server, nativeResult(scenario2, tmp, true));
   check('server run draws the plots', (await inkPixels(page, 'plot-hint')) > MIN_INK_PIXELS);
+
+  // The job's event stream fails once (503): the page reconnects and gets the result.
+  // Then it fails every time: the page gives up after a bounded time and says so.
+  let eventsRequests = 0;
+  let failEvents = () => true;
+  const eventsRoute = '**/v1/jobs/*/events';
+  await page.route(eventsRoute, (route) => {
+    eventsRequests += 1;
+    if (failEvents(eventsRequests)) {
+      return route.fulfill({ status: 503, contentType: 'application/problem+json', body: '{"title": "e2e: the event stream fails"}' });
+    }
+    return route.continue();
+  });
+  expectSseErrors = true;
+  failEvents = (n) => n === 1;
+  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.click('#run-server');
+  const recovered = await serverRunOutcome(page);
+  check('a failed event stream is reconnected and the server run completes',
+    eventsRequests >= 2 && recovered.result !== null && maxDiff(recovered.result.series, server.series)[0] === 0,
+    `${eventsRequests} event-stream requests; status ${JSON.stringify(recovered.status)}`);
+  eventsRequests = 0;
+  failEvents = () => true;
+  await page.evaluate(() => { window.coopsimResult = null; });
+  const tGiveUp = Date.now();
+  await page.click('#run-server');
+  const gaveUp = await serverRunOutcome(page);
+  const giveUpMs = Date.now() - tGiveUp;
+  check(`an event stream that keeps failing is given up after ${PAGE_SSE_GIVE_UP_MS / 1000} s, with a visible message`,
+    gaveUp.result === null && /lost the event stream/.test(gaveUp.status) && await page.isVisible('#status')
+      && giveUpMs >= PAGE_SSE_GIVE_UP_MS && eventsRequests > 1 && eventsRequests <= MAX_SSE_ATTEMPTS && !(await page.locator('#run-server').isDisabled()),
+    `after ${giveUpMs} ms and ${eventsRequests} attempts: ${JSON.stringify(gaveUp.status)}`);
+  await page.unroute(eventsRoute);
+  expectSseErrors = false;
 
   // A sweep on the server, plotted against the swept parameter.
   await page.click('#sweep-panel summary');
@@ -179,6 +310,46 @@ try {
   const sweep = await page.evaluate(() => window.coopsimSweep);
   check('a server sweep completes', sweep.succeeded === 3, `${sweep.succeeded} of ${sweep.runs}`);
   check('the sweep is plotted', (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS);
+
+  // Sweep values are validated at the field: nothing is submitted (issue 9, item 20).
+  let jobPosts = 0;
+  const countPosts = (r) => { if (r.method() === 'POST' && /\/v1\/jobs$/.test(r.url())) jobPosts += 1; };
+  page.on('request', countPosts);
+  for (const [values, want] of [['0, , 1', /value 2 is empty/], ['0, abc', /value 2, "abc", is not a number/], ['', /at least one value/], ['0, 1,', /value 3 is empty/]]) {
+    await page.fill('#sweep-values', values);
+    await page.click('#run-sweep');
+    const info = await page.evaluate(() => {
+      const el = document.getElementById('sweep-values');
+      const ids = (el.getAttribute('aria-describedby') || '').split(' ').filter(Boolean);
+      return { invalid: el.getAttribute('aria-invalid'), described: ids.map((id) => document.getElementById(id)?.textContent ?? '').join(' ') };
+    });
+    check(`sweep values ${JSON.stringify(values)} are refused at the field, nothing submitted`,
+      info.invalid === 'true' && want.test(info.described) && jobPosts === 0, JSON.stringify(info.described));
+  }
+  const axeSweepError = await axeViolations(page);
+  check('axe-core: no serious or critical violation with a sweep field in error', axeSweepError.length === 0, describeViolations(axeSweepError));
+  page.off('request', countPosts);
+
+  // Two parameters, plotted against the second one.
+  await page.fill('#sweep-values', '0, 1');
+  await page.fill('#sweep-path-2', '/object/mass');
+  await page.fill('#sweep-values-2', '3, 3.5');
+  await page.evaluate(() => { window.coopsimSweep = null; document.getElementById('status').textContent = ''; });
+  await page.click('#run-sweep');
+  await page.waitForFunction(() => window.coopsimSweep || /Sweep failed|not submitted/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
+  const sweepStatus = [await page.locator('#status').textContent(), ...await page.locator('#sweep-panel .field-error').allTextContents()].join(' | ');
+  check('a two-parameter sweep runs and clears the field messages', (await page.evaluate(() => window.coopsimSweep?.runs)) === 4
+    && (await page.locator('#sweep-panel .field-error').count()) === 0 && (await page.getAttribute('#sweep-values', 'aria-invalid')) === null, sweepStatus);
+  await page.selectOption('#sweep-against', '1', { timeout: 5000 });
+  const plot2 = await page.evaluate(() => ({ ...window.coopsimSweepPlot, caption: document.getElementById('plot-sweep-caption').textContent }));
+  const sweep2 = await page.evaluate(() => window.coopsimSweep);
+  const xs = (plot2.points || []).map((p) => p[0]);
+  check('the sweep is plotted against the chosen parameter',
+    sweep2.parameters[1] === '/object/mass' && plot2.parameter === 1 && xs.length === 4 && xs.every((x) => x === 3 || x === 3.5)
+      && String(plot2.caption).startsWith(`${plot2.quantity} against /object/mass`) && (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS,
+    JSON.stringify(String(plot2.caption).slice(0, 140)));
+  await page.fill('#sweep-path-2', '');
+  await page.fill('#sweep-values-2', '');
 
   // Phone-sized screen: the plots redraw at the narrow width.
   await page.setViewportSize({ width: 390, height: 844 });
@@ -195,9 +366,19 @@ try {
   const msg = await page.locator('#object_mass + .field-error, label:has(#object_mass) + .field-error').first().textContent({ timeout: 5000 }).catch(() => '');
   check('invalid object mass shows the validator message', msg.includes('must be > 0'), JSON.stringify(msg));
   check('invalid input disables the runs', await page.locator('#run-local').isDisabled());
+  const aria = await page.evaluate(() => {
+    const el = document.getElementById('object_mass');
+    const ids = (el.getAttribute('aria-describedby') || '').split(' ').filter(Boolean);
+    return { invalid: el.getAttribute('aria-invalid'), described: ids.map((id) => document.getElementById(id)?.textContent ?? '').join(' ') };
+  });
+  check('the invalid field is aria-invalid and described by its message', aria.invalid === 'true' && aria.described.includes('must be > 0'), JSON.stringify(aria));
+  const axeInvalid = await axeViolations(page);
+  check('axe-core: no serious or critical violation with an invalid field', axeInvalid.length === 0, describeViolations(axeInvalid));
   await page.fill('#object_mass', '3');
   await page.dispatchEvent('#object_mass', 'change');
   check('fixing the field re-enables the run', !(await page.locator('#run-local').isDisabled()));
+  check('the fixed field is no longer aria-invalid', (await page.getAttribute('#object_mass', 'aria-invalid')) === null
+    && (await page.getAttribute('#object_mass', 'aria-describedby')) === null);
 
   // An invalid edit of the full JSON is listed under the editor and changes nothing.
   await page.click('#json-panel summary');
@@ -210,7 +391,26 @@ try {
   await page.click('#apply-json');
   check('a valid JSON edit clears the message', (await page.locator('#errors').textContent()) === '');
 
+  // Q_rd shows its true rotation: 250° about (0, 0.6, 0.8), not 2 atan2(z, w); a new angle
+  // keeps the axis (issue 9, item 17).
+  const rot = JSON.parse(jsonBefore);
+  const half = (250 * Math.PI) / 360;
+  rot.setpoint.q_rd = { w: Math.cos(half), x: 0, y: 0.6 * Math.sin(half), z: 0.8 * Math.sin(half) };
+  await page.fill('#scenario-json', JSON.stringify(rot, null, 2));
+  await page.click('#apply-json');
+  const qrdShown = { angle: await page.inputValue('#q_rd_angle'), axis: await page.inputValue('#q_rd_axis') };
+  check('the Q_rd fields show the rotation angle and axis', Math.abs(Number(qrdShown.angle) - 250) < 1e-9
+    && qrdShown.axis.split(',').map(Number).every((x, k) => Math.abs(x - [0, 0.6, 0.8][k]) < 1e-9), JSON.stringify(qrdShown));
+  await page.fill('#q_rd_angle', '90');
+  await page.dispatchEvent('#q_rd_angle', 'change');
+  const qrdSet = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value).setpoint.q_rd);
+  const s45 = Math.SQRT1_2;
+  check('a new Q_rd angle keeps the axis', maxDiff([qrdSet.w, qrdSet.x, qrdSet.y, qrdSet.z], [s45, 0, 0.6 * s45, 0.8 * s45])[0] < 1e-12, JSON.stringify(qrdSet));
+  await page.fill('#scenario-json', jsonBefore);
+  await page.click('#apply-json');
+
   // The scenario travels in the URL.
+  await urlCaughtUp(page);
   const url = page.url();
   const page2 = await context.newPage();
   await page2.goto(url);
@@ -231,7 +431,7 @@ try {
   check('panda_ur5 runs in the browser with 7 + 6 joints',
     pandaUr5.arms.map((a) => a.n).join('+') === '7+6' && pandaUr5.series.every((x) => x.q.length === 13 && x.tau.length === 13),
     pandaUr5.arms.map((a) => `${a.model} ${a.n}`).join(', '));
-  compareAll('panda_ur5: browser equals native in every sample of every series (1e-9)', pandaUr5, nativeResult(pandaUr5Scenario, tmp, true));
+  compareAll('panda_ur5: browser equals native in every sample of every series (1e-12 relative)', pandaUr5, nativeResult(pandaUr5Scenario, tmp, true));
   check('the 3D view is drawn for a Panda and a UR5', (await inkPixels(page, 'view3d')) > MIN_INK_PIXELS);
   // The tool pose of its UR5 (arm 2), as the form shows it, for the URDF check below.
   await page.click('#arm-1 details.poses summary');
@@ -307,7 +507,7 @@ try {
     urdfRun.arms[1].n === 6 && urdfRun.arms[1].q0_source === 'inverse_kinematics' && q0After.includes('shoulder_pan_joint')
       && q0After.includes(urdfRun.arms[1].q0[0].toFixed(5)),
     `arm 2 q0 ${urdfRun.arms[1].q0.map((x) => x.toFixed(3)).join(', ')}`);
-  compareFinal('the URDF-arm run equals native coopsim run (1e-9)', urdfRun, nativeResult(urdfScenario, tmp));
+  compareAll('the URDF-arm run equals native coopsim run in every sample (1e-12 relative)', urdfRun, nativeResult(urdfScenario, tmp, true));
   await page.screenshot({ path: join(root, 'target/e2e/urdf-arm.png'), fullPage: true });
 
   // A malformed URDF (a closing tag removed): its error, with the line, next to the picker;
@@ -339,6 +539,9 @@ try {
   const benign = consoleErrors.filter((e) => !/favicon/.test(e));
   check('no console errors', benign.length === 0, benign.join(' | '));
   writeFileSync(join(root, 'target/e2e/timing.json'), JSON.stringify({ wallMs, ...timing, wasmBytes: wasm.bytes, wasmGzipBytes: gz.n }, null, 2));
+} catch (e) {
+  // A step that threw (a wait that timed out): a failure, reported with the checks so far.
+  check('the test runs to its end', false, String(e && e.stack ? e.stack : e).split('\n').slice(0, 3).join(' '));
 } finally {
   await context.close();
   proc.kill('SIGTERM');
