@@ -372,3 +372,24 @@ fn a_failed_projection_is_reported() {
     assert_eq!(project(&sim.model, &mut q, &mut qd, &mut data), Ok(()));
     assert!(data.drift.norm() < 1e-12, "{:?}", data.drift);
 }
+
+/// Issue 9, item 15: a diverging run ends with the last time at which the state was
+/// finite (not `t: NaN`) and names the quantity that failed first. The sampled force
+/// loop with K_f > I (preset `force_feedback_sampled_unstable`) diverges within 60 s.
+#[test]
+fn a_diverging_run_reports_its_last_finite_time_and_the_quantity() {
+    let mut s = coopsim_tests::preset("force_feedback_sampled_unstable");
+    s.sim.duration = 60.0;
+    let sim = coopsim_sim::Simulation::new(&s).unwrap();
+    match sim.run(&mut coopsim_sim::NoObserver) {
+        Err(coopsim_sim::sim::closed_loop::SimError::Diverged { t, what }) => {
+            assert!(t.is_finite() && t > 0.0 && t < 60.0, "t = {t}");
+            assert!(
+                // e.g. "the contact wrenches are not finite"
+                what.starts_with("the ") && what.contains("finite"),
+                "the quantity is not named: {what:?}"
+            );
+        }
+        other => panic!("expected a divergence, got {other:?}"),
+    }
+}
