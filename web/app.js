@@ -887,6 +887,7 @@ function showResult(text, source, extra, scenarioText) {
   $('download-csv').disabled = false;
   setProgress(1);
   setStatus(`${source === 'local' ? 'Browser' : 'Server'} run done: ${result.summary.steps} steps${extra ? `, ${extra}` : ''}. ${result.warnings.join(' ')}`);
+  window.dispatchEvent(new CustomEvent('coopsim:result', { detail: { text, source, scenarioText } })); // for web/labs.js
 }
 
 // Canvases are drawn at their displayed size (CSS pixels), so that the plot's text
@@ -1529,7 +1530,13 @@ async function main() {
     loadScenario(structuredClone(p.scenario), p.description);
   }
   ensureWorker();
+  // The Labs view's hook (web/labs.js): load a scenario into the simulator.
+  window.coopsimLoadScenario = (s, description) => {
+    if (PRESETS.some((p) => p.name === s.name)) sel.value = s.name;
+    loadScenario(structuredClone(s), description);
+  };
   window.coopsimReady = true;
+  window.dispatchEvent(new Event('coopsim:ready'));
 }
 
 main().catch((e) => { setStatus(`The page failed to start: ${e.message}`); console.error(e); });

@@ -11,10 +11,11 @@ use tower_http::services::ServeFile;
 use tower_http::set_header::SetResponseHeaderLayer;
 
 /// The files of the browser page, relative to `--web-dir`: what `index.html` loads
-/// (`style.css`, `favicon.svg`, `app.js`), what `app.js` loads (`worker.js`, the wasm
-/// glue `pkg/coopsim_sim.js`) and what those load (`pkg/coopsim_sim_bg.wasm`). A file
-/// the page starts to load must be added here (`server/tests/page.rs` checks the
-/// page's references against this list).
+/// (`style.css`, `favicon.svg`, `app.js`; for the Labs view `labs.js`, `labs.css` and
+/// KaTeX's script and style sheet), what the scripts load (`worker.js`, the wasm glue
+/// `pkg/coopsim_sim.js`) and what those load (`pkg/coopsim_sim_bg.wasm`). A file the
+/// page starts to load must be added here (`server/tests/page.rs` checks the page's
+/// references against this list).
 pub const PAGE_FILES: &[&str] = &[
     "index.html",
     "style.css",
@@ -23,13 +24,52 @@ pub const PAGE_FILES: &[&str] = &[
     "worker.js",
     "pkg/coopsim_sim.js",
     "pkg/coopsim_sim_bg.wasm",
+    "labs.js",
+    "labs.css",
+    "pkg/katex/katex.min.js",
+    "pkg/katex/katex.min.css",
 ];
 
-/// Every file served from `--web-dir`: [`PAGE_FILES`], and the license text of each
+/// The fonts KaTeX's style sheet names (`pkg/katex/fonts/KaTeX_{name}.{woff2,woff,ttf}`,
+/// copied from the npm package by `scripts/build-web.sh`; the browser fetches the first
+/// format it supports, of the faces an equation uses).
+pub const KATEX_FONTS: &[&str] = &[
+    "AMS-Regular",
+    "Caligraphic-Bold",
+    "Caligraphic-Regular",
+    "Fraktur-Bold",
+    "Fraktur-Regular",
+    "Main-Bold",
+    "Main-BoldItalic",
+    "Main-Italic",
+    "Main-Regular",
+    "Math-BoldItalic",
+    "Math-Italic",
+    "SansSerif-Bold",
+    "SansSerif-Italic",
+    "SansSerif-Regular",
+    "Script-Regular",
+    "Size1-Regular",
+    "Size2-Regular",
+    "Size3-Regular",
+    "Size4-Regular",
+    "Typewriter-Regular",
+];
+
+/// The font formats of each of [`KATEX_FONTS`].
+pub const KATEX_FONT_FORMATS: &[&str] = &["woff2", "woff", "ttf"];
+
+/// Every file served from `--web-dir`: [`PAGE_FILES`], the license text of each
 /// built-in URDF robot (`pkg/licenses/NAME.LICENSE`, copied there by
-/// `scripts/build-web.sh` and linked from the page through the module's `robots()`).
+/// `scripts/build-web.sh` and linked from the page through the module's `robots()`),
+/// and KaTeX's fonts ([`KATEX_FONTS`] in each of [`KATEX_FONT_FORMATS`]).
 pub fn page_files() -> Vec<String> {
     use coopsim_sim::model::builtin;
+    let fonts = KATEX_FONTS.iter().flat_map(|name| {
+        KATEX_FONT_FORMATS
+            .iter()
+            .map(move |ext| format!("pkg/katex/fonts/KaTeX_{name}.{ext}"))
+    });
     PAGE_FILES
         .iter()
         .map(|f| f.to_string())
@@ -38,6 +78,7 @@ pub fn page_files() -> Vec<String> {
                 .iter()
                 .map(|b| format!("pkg/licenses/{}", b.license_file)),
         )
+        .chain(fonts)
         .collect()
 }
 

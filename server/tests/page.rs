@@ -1,7 +1,8 @@
 //! The browser page's file list ([`coopsim_server::web::page_files`]) against what the
-//! page actually loads: every local file `web/index.html`, `web/app.js`,
-//! `web/worker.js` and the wasm glue reference is on the list, and every file on the
-//! list is referenced (hardening item 8: only the page is served).
+//! page actually loads: every local file `web/index.html`, its scripts (`app.js`,
+//! `labs.js`, `worker.js`, the wasm glue) and its style sheets (KaTeX's fonts) reference
+//! is on the list, and every file on the list is referenced (hardening item 8: only the
+//! page is served).
 
 use coopsim_server::web::page_files;
 use std::collections::BTreeSet;
@@ -37,6 +38,19 @@ fn local_file(r: &str) -> Option<String> {
     (!r.is_empty() && !dynamic && !api && !r.ends_with('/')).then(|| r.to_string())
 }
 
+/// The targets of a style sheet's `url(...)` (quoted or not).
+fn css_urls(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while let Some(i) = rest.find("url(") {
+        rest = &rest[i + 4..];
+        if let Some(end) = rest.find(')') {
+            out.push(rest[..end].trim().trim_matches(['"', '\'']).to_string());
+        }
+    }
+    out
+}
+
 fn references(file: &str, text: &str) -> Vec<String> {
     let dir = Path::new(file).parent().map_or(String::new(), |d| {
         let d = d.to_string_lossy();
@@ -46,14 +60,18 @@ fn references(file: &str, text: &str) -> Vec<String> {
             format!("{d}/")
         }
     });
-    let markers: &[&str] = if file.ends_with(".html") {
-        &["src=", "href="]
+    let found: Vec<String> = if file.ends_with(".css") {
+        css_urls(text)
     } else {
-        &["from ", "import(", "new Worker(", "fetch(", "new URL("]
+        let markers: &[&str] = if file.ends_with(".html") {
+            &["src=", "href="]
+        } else {
+            &["from ", "import(", "new Worker(", "fetch(", "new URL("]
+        };
+        markers.iter().flat_map(|m| quoted_after(text, m)).collect()
     };
-    markers
-        .iter()
-        .flat_map(|m| quoted_after(text, m))
+    found
+        .into_iter()
         .filter_map(|r| local_file(&r))
         .map(|r| format!("{dir}{r}"))
         .collect()
@@ -75,16 +93,31 @@ fn the_page_loads_exactly_the_served_files() {
         );
         loaded.insert(file);
     }
+    let script = std::fs::read_to_string(web.join("../scripts/build-web.sh")).unwrap();
+    assert!(
+        script.contains("web/node_modules/katex/dist/katex.min.css web/pkg/katex/")
+            && script.contains("web/node_modules/katex/dist/fonts/KaTeX_* web/pkg/katex/fonts/"),
+        "build-web.sh no longer copies KaTeX's style sheet and fonts"
+    );
     let mut todo = vec!["index.html".to_string()];
     while let Some(file) = todo.pop() {
         let path = web.join(&file);
-        let Ok(text) = std::fs::read_to_string(&path) else {
+        // KaTeX's style sheet is copied verbatim from the npm package by build-web.sh.
+        let source = web.join("node_modules/katex/dist/katex.min.css");
+        let text = std::fs::read_to_string(&path).or_else(|e| {
+            if file == "pkg/katex/katex.min.css" {
+                std::fs::read_to_string(&source)
+            } else {
+                Err(e)
+            }
+        });
+        let Ok(text) = text else {
             // The wasm build (pkg/) is made by scripts/build-web.sh; without it only
             // the glue's own reference (checked by name below) is unknown.
             assert!(file.starts_with("pkg/"), "{file} is referenced but missing");
             continue;
         };
-        if file.ends_with(".wasm") || file.ends_with(".svg") || file.ends_with(".css") {
+        if file.ends_with(".wasm") || file.ends_with(".svg") {
             continue;
         }
         for r in references(&file, &text) {
@@ -95,6 +128,18 @@ fn the_page_loads_exactly_the_served_files() {
     }
     if !web.join("pkg/coopsim_sim.js").exists() {
         loaded.insert("pkg/coopsim_sim_bg.wasm".into());
+    }
+    // Neither the built page nor web/node_modules: the fonts cannot be told (their
+    // copy is checked by name above).
+    if !web.join("pkg/katex/katex.min.css").exists()
+        && !web.join("node_modules/katex/dist/katex.min.css").exists()
+    {
+        loaded.extend(
+            listed
+                .iter()
+                .filter(|f| f.starts_with("pkg/katex/fonts/"))
+                .cloned(),
+        );
     }
     let unlisted: Vec<_> = loaded.difference(&listed).collect();
     let unused: Vec<_> = listed.difference(&loaded).collect();

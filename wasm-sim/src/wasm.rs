@@ -9,15 +9,20 @@
 use crate::dynamics::arm::{ArmKinematics, forward_kinematics};
 use crate::dynamics::chain::{ChainData, update_positions};
 use crate::dynamics::spatial::{Frame, jvec, positive_scalar};
+use crate::labs;
 use crate::model::builtin;
 use crate::model::urdf::{ChainError, ChainSpec, UrdfRobot};
 use crate::plot::{PlotKind, draw_run, draw_sweep};
 use crate::{Simulation, presets};
-use coopsim_api::{SimResult, SweepResult};
-use plotters::prelude::IntoDrawingArea;
+use coopsim_api::{AnswerValue, Lab, SimResult, SweepResult, Verdict};
+use plotters::coord::Shift;
+use plotters::prelude::{
+    BLACK, DrawingArea, DrawingBackend, IntoDrawingArea, IntoFont, SVGBackend, WHITE,
+};
 use plotters_canvas::CanvasBackend;
+use std::sync::OnceLock;
 use wasm_bindgen::prelude::*;
-use web_sys::HtmlCanvasElement;
+use web_sys::{CanvasRenderingContext2d, HtmlCanvasElement};
 
 fn js_err(e: impl std::fmt::Display) -> JsError {
     JsError::new(&e.to_string())
@@ -356,5 +361,317 @@ impl Skeleton {
             (d[1] / 2.0).max(0.05),
             (d[2] / 2.0).max(0.05),
         ]
+    }
+}
+
+// ---------- teaching labs ----------
+
+/// The shipped labs (`labs::LAB_FILES`) with their JSON text, parsed once per module
+/// instance. Plain serde here, not `labs::parse`: the shipped labs are validated by the
+/// tests (tests/tests/labs.rs), and the browser's module stays smaller without the
+/// field-path parser and the validation's compiles of every step.
+fn shipped_labs() -> &'static [(Lab, &'static str)] {
+    static LABS: OnceLock<Vec<(Lab, &'static str)>> = OnceLock::new();
+    LABS.get_or_init(|| {
+        labs::LAB_FILES
+            .iter()
+            .filter_map(|t| Some((serde_json::from_str(t).ok()?, *t)))
+            .collect()
+    })
+}
+
+fn find_lab(id: &str) -> Result<&'static (Lab, &'static str), JsError> {
+    shipped_labs()
+        .iter()
+        .find(|(l, _)| l.id == id)
+        .ok_or_else(|| js_err(format!("no lab {id:?}")))
+}
+
+/// A seed as JavaScript passes it: decimal text (a u64 does not fit a JS number).
+fn parse_seed(seed: &str) -> Result<u64, JsError> {
+    seed.trim().parse::<u64>().map_err(|_| {
+        js_err(format!(
+            "a seed is a whole number from 0 to {}, got {seed:?}",
+            u64::MAX
+        ))
+    })
+}
+
+/// `value` (a serialized variant or answers) with its `seed` as decimal text.
+fn seed_as_text(value: serde_json::Value, seed: u64) -> String {
+    let mut value = value;
+    if let Some(o) = value.as_object_mut() {
+        o.insert("seed".into(), serde_json::Value::String(seed.to_string()));
+    }
+    value.to_string()
+}
+
+/// The shipped labs, in teaching order, as JSON: `[{id, title, minutes, equations,
+/// steps, questions}]` (`steps` and `questions` are counts).
+#[wasm_bindgen]
+pub fn labs_list() -> String {
+    let list: Vec<serde_json::Value> = shipped_labs()
+        .iter()
+        .map(|(l, _)| {
+            serde_json::json!({
+                "id": l.id, "title": l.title, "minutes": l.minutes, "equations": l.equations,
+                "steps": l.steps.len(), "questions": l.questions.len(),
+            })
+        })
+        .collect();
+    serde_json::to_string(&list).unwrap_or_else(|_| "[]".into())
+}
+
+/// One lab (format `coopsim-lab-v1`) as JSON: the shipped file's text.
+#[wasm_bindgen]
+pub fn lab_json(id: &str) -> Result<String, JsError> {
+    Ok(find_lab(id)?.1.to_string())
+}
+
+/// The seed of a student id (FNV-1a of the trimmed id), as decimal text.
+#[wasm_bindgen]
+pub fn lab_seed(student: &str) -> String {
+    labs::seed_of(student).to_string()
+}
+
+/// A student's variant of lab `id` (`coopsim_api::LabVariant` as JSON, its `seed` as
+/// decimal text): from the student id when it is not blank, otherwise the seed `seed`
+/// (decimal text; 0 is the reference variant). `steps[k]` is step k+1's scenario.
+#[wasm_bindgen]
+pub fn lab_variant(id: &str, student: &str, seed: &str) -> Result<String, JsError> {
+    let lab = &find_lab(id)?.0;
+    let student = Some(student.trim()).filter(|s| !s.is_empty());
+    let seed = match student {
+        Some(s) => labs::seed_of(s),
+        None => parse_seed(seed)?,
+    };
+    let v = labs::variant(lab, seed, student).map_err(js_err)?;
+    Ok(seed_as_text(
+        serde_json::to_value(&v).map_err(js_err)?,
+        seed,
+    ))
+}
+
+/// The answers of the variant `seed` (decimal text) of lab `id`: runs the steps the
+/// questions need. `progress(fraction, step)` is called about every 1 % of the whole
+/// (`step` is the lab step running, from 1); return `false` to stop. Returns
+/// `coopsim_api::LabAnswers` as JSON with its `seed` as decimal text. Slow (seconds):
+/// call it in a Web Worker.
+#[wasm_bindgen]
+pub fn lab_answers(id: &str, seed: &str, progress: &js_sys::Function) -> Result<String, JsError> {
+    let lab = &find_lab(id)?.0;
+    let seed = parse_seed(seed)?;
+    let v = labs::variant(lab, seed, None).map_err(js_err)?;
+    let steps = labs::steps_needed(lab);
+    let total = steps.len().max(1) as f64;
+    let (mut k, mut last_t, mut next) = (0usize, f64::NEG_INFINITY, 0.0);
+    // Each step's run reports t from 0 to its duration: t going back is the next step.
+    let mut observer = |t: f64, d: f64| {
+        if t < last_t {
+            k += 1;
+        }
+        last_t = t;
+        let within = if d > 0.0 {
+            (t / d).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let f = ((k as f64 + within) / total).min(1.0);
+        if f < next {
+            return true;
+        }
+        next = f + 0.01;
+        let step = steps.get(k).copied().unwrap_or(0) as f64;
+        progress
+            .call2(
+                &JsValue::NULL,
+                &JsValue::from_f64(f),
+                &JsValue::from_f64(step),
+            )
+            .map(|r| r.as_bool() != Some(false))
+            .unwrap_or(true)
+    };
+    let a = labs::answers(lab, &v, &mut observer).map_err(js_err)?;
+    Ok(seed_as_text(
+        serde_json::to_value(&a).map_err(js_err)?,
+        seed,
+    ))
+}
+
+/// The part of `lab_answers`' output that checking needs.
+#[derive(serde::Deserialize)]
+struct ComputedAnswers {
+    answers: std::collections::BTreeMap<String, AnswerValue>,
+}
+
+/// A relative deviation rounded to one significant digit (0.0345 -> 0.03, -1.96 -> -2):
+/// says how far off an answer is without handing the answer back.
+fn one_digit(x: f64) -> f64 {
+    if x == 0.0 || !x.is_finite() {
+        return x;
+    }
+    let p = 10f64.powi(x.abs().log10().floor() as i32);
+    (x / p).round() * p
+}
+
+/// Checks the answer `given` (as typed) to question `question` of lab `id` against
+/// `answers_json` (the output of [`lab_answers`]): `{question, verdict, deviation,
+/// wrong_tries, reveal_after, revealed, answer?}`. `verdict` is `right`, `wrong` or
+/// `unreadable`; `deviation` is `(given - answer) / |answer|` rounded to one significant
+/// digit (null for choices, unreadable input and an answer of 0); `wrong_tries` counts
+/// this check with the `wrong_before` earlier wrong ones; `answer` is there only once
+/// `wrong_tries` reaches the question's `reveal_after` (never when the lab gives none).
+#[wasm_bindgen]
+pub fn lab_check(
+    id: &str,
+    question: &str,
+    answers_json: &str,
+    given: &str,
+    wrong_before: u32,
+) -> Result<String, JsError> {
+    let lab = &find_lab(id)?.0;
+    let q = lab
+        .questions
+        .iter()
+        .find(|q| q.id == question)
+        .ok_or_else(|| js_err(format!("lab {id} has no question {question:?}")))?;
+    let computed: ComputedAnswers = serde_json::from_str(answers_json).map_err(js_err)?;
+    let answer = computed
+        .answers
+        .get(question)
+        .ok_or_else(|| js_err(format!("no computed answer to {question:?}")))?;
+    let (verdict, deviation) = labs::check(q, answer, given);
+    let wrong = wrong_before.saturating_add(u32::from(verdict == Verdict::Wrong));
+    let revealed = verdict != Verdict::Unreadable && q.reveal_after.is_some_and(|n| wrong >= n);
+    let mut out = serde_json::json!({
+        "question": q.id, "verdict": verdict, "deviation": deviation.map(one_digit),
+        "wrong_tries": wrong, "reveal_after": q.reveal_after, "revealed": revealed,
+    });
+    if revealed && let Some(o) = out.as_object_mut() {
+        o.insert(
+            "answer".into(),
+            serde_json::to_value(answer).map_err(js_err)?,
+        );
+    }
+    Ok(out.to_string())
+}
+
+// ---------- figures for print (the labs' figure export) ----------
+
+/// A figure for print: the plot `kind` of `result` above `caption` (wrapped to the
+/// width; `\n` starts a new line), on white.
+fn draw_figure<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    result: &SimResult,
+    kind: PlotKind,
+    caption: &str,
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let (w, h) = root.dim_in_pixel();
+    let size = (w / 56).clamp(11, 16);
+    let font = ("sans-serif", size).into_font().color(&BLACK);
+    let margin = size;
+    let width = w.saturating_sub(2 * margin);
+    let mut lines: Vec<String> = Vec::new();
+    for paragraph in caption.lines() {
+        let mut line = String::new();
+        for word in paragraph.split_whitespace() {
+            let candidate = if line.is_empty() {
+                word.to_string()
+            } else {
+                format!("{line} {word}")
+            };
+            let fits = root
+                .estimate_text_size(&candidate, &font)
+                .map_or(true, |(tw, _)| tw <= width);
+            if fits || line.is_empty() {
+                line = candidate;
+            } else {
+                lines.push(std::mem::replace(&mut line, word.to_string()));
+            }
+        }
+        lines.push(line);
+    }
+    let line_h = size + size / 3;
+    let band = (lines.len() as u32 * line_h + margin).min(h / 2);
+    let (plot, below) = root.split_vertically(h - band);
+    for (i, l) in lines.iter().enumerate() {
+        let y = (size / 3 + i as u32 * line_h) as i32;
+        below
+            .draw_text(l, &font, (margin as i32, y))
+            .map_err(|e| e.to_string())?;
+    }
+    draw_run(&plot, result, kind, None)
+}
+
+#[wasm_bindgen]
+impl ResultView {
+    /// Draws the figure `kind` with `caption` below it on `canvas` (cleared to white), at
+    /// `scale` device pixels per figure pixel (0.25 to 16): the figure is laid out for
+    /// `canvas.width / scale` x `canvas.height / scale` pixels (the size of
+    /// [`ResultView::figure_svg`]'s document) and drawn through the context's transform,
+    /// so a print-resolution PNG keeps the proportions of text and lines (plotters
+    /// measures everything in the backend's pixels).
+    pub fn figure(
+        &self,
+        canvas: HtmlCanvasElement,
+        kind: &str,
+        caption: &str,
+        scale: f64,
+    ) -> Result<(), JsError> {
+        let kind = PlotKind::from_slug(kind).ok_or_else(|| js_err(format!("no plot {kind:?}")))?;
+        if !(scale.is_finite() && (0.25..=16.0).contains(&scale)) {
+            return Err(js_err(format!(
+                "a figure's scale lies in [0.25, 16], got {scale}"
+            )));
+        }
+        let logical = (
+            (f64::from(canvas.width()) / scale).floor() as u32,
+            (f64::from(canvas.height()) / scale).floor() as u32,
+        );
+        if logical.0 < 100 || logical.1 < 100 {
+            return Err(js_err(format!(
+                "a figure needs at least 100 x 100 figure pixels, got {} x {}",
+                logical.0, logical.1
+            )));
+        }
+        let context: CanvasRenderingContext2d = canvas
+            .get_context("2d")
+            .ok()
+            .flatten()
+            .and_then(|c| c.dyn_into().ok())
+            .ok_or_else(|| js_err("no 2D context"))?;
+        let transform = |s: f64| {
+            context
+                .set_transform(s, 0.0, 0.0, s, 0.0, 0.0)
+                .map_err(|_| js_err("the canvas refused its transform"))
+        };
+        transform(scale)?;
+        let backend =
+            CanvasBackend::with_canvas_object(canvas).ok_or_else(|| js_err("no 2D context"))?;
+        let root = backend.into_drawing_area();
+        let drawn = draw_figure(&root.shrink((0, 0), logical), &self.result, kind, caption);
+        transform(1.0)?;
+        drawn.map_err(js_err)
+    }
+
+    /// The figure `kind` with `caption` below it as an SVG document of `width` x
+    /// `height` (each 100 to 4000).
+    pub fn figure_svg(
+        &self,
+        kind: &str,
+        width: u32,
+        height: u32,
+        caption: &str,
+    ) -> Result<String, JsError> {
+        let kind = PlotKind::from_slug(kind).ok_or_else(|| js_err(format!("no plot {kind:?}")))?;
+        let size = (width.clamp(100, 4000), height.clamp(100, 4000));
+        let mut svg = String::new();
+        {
+            let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+            draw_figure(&root, &self.result, kind, caption).map_err(js_err)?;
+            root.present().map_err(js_err)?;
+        }
+        Ok(svg)
     }
 }
