@@ -1194,13 +1194,15 @@ function cancelLocal() {
 }
 
 async function problemText(r) {
-  try {
-    const p = await r.json();
-    if (p.errors && p.errors.length) return p.errors.map((e) => `${e.field}: ${e.problem}`).join('\n');
-    return p.detail || p.title || `HTTP ${r.status}`;
-  } catch (e) {
-    return `HTTP ${r.status}`;
-  }
+  return (await problemError(r)).message;
+}
+
+// A problem document as an Error whose `problems` are its [{field, problem}].
+async function problemError(r) {
+  let p = null;
+  try { p = await r.json(); } catch (e) { p = null; }
+  if (p && p.errors && p.errors.length) return Object.assign(new Error(p.errors.map((e) => `${e.field}: ${e.problem}`).join('\n')), { problems: p.errors });
+  return new Error((p && (p.detail || p.title)) || `HTTP ${r.status}`);
 }
 
 // Submits a job and follows it over SSE; resolves with the finished job.
@@ -1211,7 +1213,7 @@ async function submitAndFollow(body) {
   } catch (e) {
     throw new Error('no coopsim server answers here (serve the page with `coopsim serve` to run on the server)');
   }
-  if (r.status !== 202) throw new Error(await problemText(r));
+  if (r.status !== 202) throw await problemError(r);
   const job = await r.json();
   setStatus(`Job ${job.id} queued on the server…`);
   return followJob(job.id);
@@ -1392,6 +1394,11 @@ async function runSweep() {
     drawSweep();
     setStatus(`Sweep job ${job.id} done: ${window.coopsimSweep.succeeded} of ${window.coopsimSweep.runs} runs succeeded.`);
   } catch (e) {
+    // The server's objections to a grid axis go to that axis's fields.
+    for (const p of e.problems || []) {
+      const m = p.field.match(/^\/sweep\/grid\/([01])\/(path|values)/);
+      if (m) showFieldError($(`sweep-${m[2]}${m[1] === '1' ? '-2' : ''}`), p.problem);
+    }
     setStatus(`Sweep failed: ${e.message}`);
   } finally {
     $('run-sweep').disabled = false;

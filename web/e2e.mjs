@@ -144,14 +144,14 @@ await context.addInitScript(() => {
   window.coopsimReplaceStateCalls = 0;
   History.prototype.replaceState = function counted(...args) { window.coopsimReplaceStateCalls += 1; return replace.apply(this, args); };
 });
-let expectSseErrors = false;
+// Console errors a step provokes on purpose (a refused event stream, a 422), while it runs.
+let expectedConsoleErrors = null;
 try {
   const page = await context.newPage();
   const consoleErrors = [];
-  // While the event stream is made to fail on purpose, Chromium logs each refused stream.
   page.on('console', (m) => {
     if (m.type() !== 'error') return;
-    if (expectSseErrors && /EventSource|status of 503|events/.test(m.text())) return;
+    if (expectedConsoleErrors && expectedConsoleErrors.test(m.text())) return;
     consoleErrors.push(m.text());
   });
   page.on('pageerror', (e) => consoleErrors.push(String(e)));
@@ -279,7 +279,7 @@ try {
     }
     return route.continue();
   });
-  expectSseErrors = true;
+  expectedConsoleErrors = /EventSource|status of 503/;
   failEvents = (n) => n === 1;
   await page.evaluate(() => { window.coopsimResult = null; });
   await page.click('#run-server');
@@ -299,7 +299,7 @@ try {
       && giveUpMs >= PAGE_SSE_GIVE_UP_MS && eventsRequests > 1 && eventsRequests <= MAX_SSE_ATTEMPTS && !(await page.locator('#run-server').isDisabled()),
     `after ${giveUpMs} ms and ${eventsRequests} attempts: ${JSON.stringify(gaveUp.status)}`);
   await page.unroute(eventsRoute);
-  expectSseErrors = false;
+  expectedConsoleErrors = null;
 
   // A sweep on the server, plotted against the swept parameter.
   await page.click('#sweep-panel summary');
@@ -329,6 +329,26 @@ try {
   const axeSweepError = await axeViolations(page);
   check('axe-core: no serious or critical violation with a sweep field in error', axeSweepError.length === 0, describeViolations(axeSweepError));
   page.off('request', countPosts);
+  // What only the server can tell (a value out of the parameter's range, a field the
+  // scenario lacks) comes back at the field too.
+  const fieldInfo = (sel) => page.evaluate((sel) => {
+    const el = document.querySelector(sel);
+    const ids = (el.getAttribute('aria-describedby') || '').split(' ').filter(Boolean);
+    return { invalid: el.getAttribute('aria-invalid'), described: ids.map((id) => document.getElementById(id)?.textContent ?? '').join(' ') };
+  }, sel);
+  for (const [path, values, field, want] of [['/controller/sigma/0', '0, 2', '#sweep-values', /must lie in \[0, 1\], got 2/],
+    ['/controller/nope', '1', '#sweep-path', /no field \/controller\/nope/]]) {
+    expectedConsoleErrors = /status of 422/;
+    await page.fill('#sweep-path', path);
+    await page.fill('#sweep-values', values);
+    await page.evaluate(() => { document.getElementById('status').textContent = ''; });
+    await page.click('#run-sweep');
+    await page.waitForFunction(() => /Sweep failed|Sweep job/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
+    const info = await fieldInfo(field);
+    check(`the server's objection to the sweep (${path}: ${values}) is shown at ${field}`, info.invalid === 'true' && want.test(info.described), JSON.stringify(info.described));
+  }
+  expectedConsoleErrors = null;
+  await page.fill('#sweep-path', '/controller/sigma/0');
 
   // Two parameters, plotted against the second one.
   await page.fill('#sweep-values', '0, 1');
@@ -541,7 +561,8 @@ try {
   writeFileSync(join(root, 'target/e2e/timing.json'), JSON.stringify({ wallMs, ...timing, wasmBytes: wasm.bytes, wasmGzipBytes: gz.n }, null, 2));
 } catch (e) {
   // A step that threw (a wait that timed out): a failure, reported with the checks so far.
-  check('the test runs to its end', false, String(e && e.stack ? e.stack : e).split('\n').slice(0, 3).join(' '));
+  const pages = await Promise.all(context.pages().map((pg) => pg.evaluate(() => `${location.href}: ready ${window.coopsimReady === true}, status ${JSON.stringify(document.getElementById('status')?.textContent ?? null)}, body ${JSON.stringify(document.body?.textContent.slice(0, 120) ?? null)}`).catch((err) => String(err))));
+  check('the test runs to its end', false, `${String(e && e.stack ? e.stack : e).split('\n').slice(0, 3).join(' ')} (pages: ${pages.join('; ')})`);
 } finally {
   await context.close();
   proc.kill('SIGTERM');
