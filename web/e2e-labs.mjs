@@ -212,6 +212,12 @@ try {
   check('the Labs view opens from its button', await page.isVisible('#labs-view') && (await page.getAttribute('#labs-toggle', 'aria-expanded')) === 'true');
   const labCount = await page.locator('#labs-pick option').count();
   check('the lab picker lists the six labs', labCount === 6, `${labCount} labs`);
+  // A seed that is not a whole number is refused, with the reason shown.
+  await page.fill('#labs-seed', '12x');
+  await page.click('#labs-open');
+  const refused = await page.textContent('#labs-error');
+  check('a malformed seed is refused in the page', await page.isVisible('#labs-error') && /seed is a whole number/.test(refused), refused);
+  await page.fill('#labs-seed', '');
   await page.focus('#labs-pick');
   await page.selectOption('#labs-pick', LAB);
   await page.focus('#labs-student');

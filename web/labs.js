@@ -211,8 +211,11 @@ function describeWho(v) {
 
 function openLab(id, student, seed) {
   clearError();
-  lab = JSON.parse(lab_json(id));
-  variant = JSON.parse(lab_variant(id, student, seed));
+  // Both first: a refused seed leaves the open lab as it was.
+  const nextLab = JSON.parse(lab_json(id));
+  const nextVariant = JSON.parse(lab_variant(id, student, seed));
+  lab = nextLab;
+  variant = nextVariant;
   who = describeWho(variant);
   progress = loadProgress();
   localStorage.setItem(STORE_CURRENT, JSON.stringify({ lab: id, student, seed }));
