@@ -3034,26 +3034,45 @@ fn a_deep_urdf_tree_is_read_on_a_small_stack() {
 /// looked up in a set: well under a second.
 ///
 /// The case: 16 000 unused links (1.8 MB, under the 2 MB URDF limit), about 16 s before
-/// the fix (quadratic: 4 s at 8000), well under a second after. The bound is far from
-/// both, so a loaded machine does not fail it and the quadratic reader cannot pass it.
+/// the fix (4 s measured at 8000 links, quadratic), 0.06-0.3 s after. Timed in CPU time of the test's own
+/// thread, not wall-clock time: on a loaded machine (CI beside other builds, or the
+/// fuzzers of this file at nice 19) the wall-clock time was 11 s; CPU time is what the
+/// algorithm costs. The bound is far from both figures.
 #[test]
 fn reading_a_large_urdf_takes_linear_time() {
-    const BOUND_SECS: f64 = 8.0;
+    const BOUND_CPU_SECS: f64 = 5.0;
     let doc = panda_pair_with_urdf(panda_with_extra_links("panda_link0", 16_000, false));
     let text = doc.to_string();
-    let start = Instant::now();
+    let (cpu0, wall0) = (thread_cpu_seconds(), Instant::now());
     let o = outcome(&text);
-    let secs = start.elapsed().as_secs_f64();
+    let (cpu, wall) = (
+        thread_cpu_seconds().zip(cpu0).map(|(b, a)| b - a),
+        wall0.elapsed().as_secs_f64(),
+    );
     eprintln!(
-        "a {} byte scenario compiled and ran in {secs:.2} s",
+        "a {} byte scenario compiled and ran in {cpu:?} s of CPU, {wall:.2} s wall-clock",
         text.len()
     );
     assert!(matches!(o, Outcome::Ran(Ok(_))), "{o:?}");
+    let cpu = cpu.expect("Linux's /proc/thread-self/stat gives the thread's CPU time");
     assert!(
-        secs < BOUND_SECS,
-        "a {} byte scenario took {secs:.1} s to compile",
+        cpu < BOUND_CPU_SECS,
+        "a {} byte scenario took {cpu:.1} s of CPU to compile",
         text.len()
     );
+}
+
+/// CPU time (user + system) of the calling thread, from `/proc/thread-self/stat`
+/// (fields 14 and 15, in clock ticks of 1/100 s, Linux's fixed USER_HZ for /proc).
+fn thread_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // Field 2 (the name) is in parentheses and may hold spaces: count after the last ')'.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // `rest` starts at field 3, so fields 14 and 15 are at 11 and 12.
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }
 
 /// Found by `fuzz_generic_mutations` / `fuzz_arm_models`: an error inside an arm's model
