@@ -11,7 +11,8 @@
 // 64-bit seed's digits; the progress survives a reload (localStorage); the handout prints
 // to PDF on A4 and Letter (pages > 0, the student id and the variant's estimated mass in
 // the text); no console errors; no serious or critical axe-core violations. Leaves
-// target/e2e/lab.png (the handout beside the simulator) and lab-print.png (print media).
+// target/e2e/lab.png (the handout beside the simulator), lab-questions.png, lab-print.png
+// (print media), lab-handout.pdf, lab-figure.svg/.png and lab-progress.json.
 //
 //   COOPSIM_BIN=target/debug/coopsim node web/e2e-labs.mjs
 import { startServer, launchBrowser } from './harness.mjs';
@@ -204,7 +205,12 @@ try {
   page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
   page.on('pageerror', (e) => consoleErrors.push(String(e)));
   await page.goto(`${base}/`);
-  await page.waitForFunction(() => window.coopsimReady === true && window.coopsimLabsReady === true, null, { timeout: TIMEOUT_MS });
+  await page.waitForFunction(() => window.coopsimReady === true && window.coopsimLabsReady === true, null, { timeout: TIMEOUT_MS })
+    .catch(async (e) => {
+      const said = await page.evaluate(() => [window.coopsimReady, window.coopsimLabsReady, document.getElementById('status')?.textContent,
+        document.getElementById('labs-view')?.textContent.slice(0, 300)]).catch((err) => String(err));
+      throw new Error(`the page did not start (ready: page, labs; status; labs view) = ${JSON.stringify(said)}; errors: ${consoleErrors.join(' | ')}; ${e.message}`);
+    });
 
   // Open the Labs view and the lab with the keyboard.
   await page.focus('#labs-toggle');
@@ -310,7 +316,9 @@ try {
   check('the SVG figure parses, 16 cm wide, with its curves', svgCheck.ok && svgCheck.width === '16cm' && svgCheck.lines > 5, `${svg.name}, width ${svgCheck.width}, ${svgCheck.lines} paths`);
   check('the caption names lab, variant and scenario', svgCheck.text.includes('Lab 5') && svgCheck.text.includes(STUDENT) && svgCheck.text.includes(seed)
     && /step 2/.test(svgCheck.text) && svgCheck.text.includes('object_mass_error'), svgCheck.text.slice(0, 300));
+  writeFileSync(join(root, 'target/e2e/lab-figure.svg'), svg.bytes);
   const png = await downloadOf(page, `#labs-png-${FIGURE.kind}`);
+  writeFileSync(join(root, 'target/e2e/lab-figure.png'), png.bytes);
   const info = pngInfo(png.bytes);
   check('the PNG figure has the print size (16 cm x 13 cm at 300 dpi)', info.sig && info.width === FIGURE.width && info.height === FIGURE.height,
     `${png.name}: ${info.width} x ${info.height}`);

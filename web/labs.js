@@ -546,7 +546,11 @@ function buildView() {
     el('p', { id: 'labs-error', class: 'labs-error', role: 'alert', hidden: true }),
     el('article', { id: 'labs-handout', 'aria-labelledby': 'labs-title', hidden: true }));
   let current = null;
-  try { current = JSON.parse(localStorage.getItem(STORE_CURRENT) || 'null'); } catch (e) { current = null; }
+  try {
+    current = JSON.parse(localStorage.getItem(STORE_CURRENT) || 'null');
+  } catch (e) {
+    showError(`The lab opened last could not be read from this browser's storage (${e.message}).`);
+  }
   if (current && LABS.some((l) => l.id === current.lab)) {
     pick.value = current.lab;
     student.value = current.student || '';
