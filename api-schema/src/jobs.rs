@@ -140,6 +140,9 @@ pub struct Perturbation {
 pub enum JobKind {
     Run,
     Sweep,
+    /// A teaching lab run for a class: every student's variant and answers (the
+    /// instructor sheet).
+    Class,
 }
 
 impl JobKind {
@@ -147,10 +150,11 @@ impl JobKind {
         match self {
             JobKind::Run => "run",
             JobKind::Sweep => "sweep",
+            JobKind::Class => "class",
         }
     }
     pub fn parse(s: &str) -> Option<JobKind> {
-        [JobKind::Run, JobKind::Sweep]
+        [JobKind::Run, JobKind::Sweep, JobKind::Class]
             .into_iter()
             .find(|k| k.as_str() == s)
     }

@@ -2,6 +2,7 @@
 //! utoipa generates from these handlers and the `coopsim-api` types, refined with what
 //! the types cannot say ([`openapi`]: `oneOf` request shapes, real ranges, links).
 
+mod labs;
 mod openapi;
 
 use crate::jobs::{ControlError, JobSpec, Limits, Manager, Submission, SubmitError, freeze_sweep};
@@ -32,6 +33,8 @@ use utoipa_axum::routes;
 #[derive(Clone)]
 pub struct AppState {
     pub manager: Arc<Manager>,
+    /// The instructor token: answers of the teaching labs only with it ([`labs`]).
+    pub instructor: Option<Arc<crate::labs::InstructorToken>>,
 }
 
 type ApiResult<T> = Result<T, ApiError>;
@@ -43,10 +46,11 @@ type ApiResult<T> = Result<T, ApiError>;
         description = "Long regulation runs and parameter sweeps of two robot arms rigidly holding one object, under the task-space scheme of Caccavale, Chiacchio & Chiaverini (Automatica 2000). Scenarios and results are the same JSON as the coopsim CLI and the browser page. Every error is an RFC 9457 problem (application/problem+json); validation errors name the field as a JSON pointer into the request body. Requests that change jobs must send JSON bodies (Content-Type: application/json) and, from a browser, come from this server's own page or an origin allowed with --cors-origin (else 403).",
         license(name = "MIT OR Apache-2.0")
     ),
-    components(schemas(SweepResult)),
+    components(schemas(SweepResult, crate::labs::LabClassSheet)),
     tags(
         (name = "jobs", description = "Submit, follow, fetch and control jobs"),
         (name = "catalogue", description = "Presets and the scenario schema"),
+        (name = "labs", description = "Teaching labs: the labs, students' variants, the class sheet (answers with the instructor token)"),
         (name = "operations", description = "Health and metrics")
     )
 )]
@@ -66,9 +70,16 @@ pub fn router(limits: &Limits) -> (axum::Router<AppState>, serde_json::Value) {
         .routes(routes!(list_presets))
         .routes(routes!(get_preset))
         .routes(routes!(scenario_schema))
+        .routes(routes!(labs::list_labs))
+        .routes(routes!(labs::get_lab))
+        .routes(routes!(labs::get_variant))
+        .routes(routes!(labs::lab_schema))
+        .routes(routes!(labs::create_class))
         .routes(routes!(healthz))
         .routes(routes!(metrics))
         .split_for_parts();
+    labs::shipped();
+    let router = router.layer(axum::middleware::map_response(www_authenticate));
     let mut doc = serde_json::to_value(doc).unwrap_or_default();
     openapi::refine(&mut doc, limits);
     (router, doc)
@@ -324,7 +335,13 @@ async fn create_job(
         .await
         .map_err(ApiError::internal)??;
     m.metrics.compiles.inc();
-    let rec = m.submit(sub).await.map_err(|e| match e {
+    let rec = m.submit(sub).await.map_err(|e| submit_error(&m, e))?;
+    accepted(&m, rec)
+}
+
+/// 429 (queue full, with `Retry-After`) or 503 for a refused submission.
+fn submit_error(m: &Manager, e: SubmitError) -> ApiError {
+    match e {
         SubmitError::QueueFull { retry_after_s } => {
             let mut e = ApiError::new(
                 StatusCode::TOO_MANY_REQUESTS,
@@ -340,13 +357,28 @@ async fn create_job(
         }
         SubmitError::ShuttingDown => ApiError::unavailable("the server is shutting down"),
         SubmitError::Store(e) => e.into(),
-    })?;
-    let job = job_view(&m, rec);
+    }
+}
+
+/// 202 with the job and its `Location`.
+fn accepted(m: &Manager, rec: JobRecord) -> ApiResult<Response> {
+    let job = job_view(m, rec);
     let location = HeaderValue::from_str(&job.links.self_)
         .map_err(|e| ApiError::internal(format!("job URL: {e}")))?;
     let mut r = (StatusCode::ACCEPTED, Json(&job)).into_response();
     r.headers_mut().insert(header::LOCATION, location);
     Ok(r)
+}
+
+/// RFC 9110: a 401 says how to authenticate.
+async fn www_authenticate(mut r: Response) -> Response {
+    if r.status() == StatusCode::UNAUTHORIZED {
+        r.headers_mut().insert(
+            header::WWW_AUTHENTICATE,
+            HeaderValue::from_static("Bearer realm=\"coopsim instructor\""),
+        );
+    }
+    r
 }
 
 /// Query of `GET /v1/jobs`.
@@ -472,8 +504,17 @@ async fn cancel_job(
     Ok((StatusCode::ACCEPTED, Json(job_view(&s.manager, rec))))
 }
 
-async fn finished_result(s: &AppState, id: u64) -> ApiResult<(JobRecord, String)> {
+/// A finished job's record and result; a class's result (it holds the answers) only
+/// for the instructor.
+async fn finished_result(
+    s: &AppState,
+    id: u64,
+    credentials: &labs::Credentials,
+) -> ApiResult<(JobRecord, String)> {
     let rec = load(&s.manager, id).await?;
+    if rec.kind == JobKind::Class {
+        labs::authorize(s, credentials)?;
+    }
     if rec.status != JobStatus::Succeeded {
         let why = match (&rec.status, &rec.error) {
             (JobStatus::Failed, Some(e)) => format!("job {id} failed ({}): {}", e.code, e.message),
@@ -498,17 +539,21 @@ struct ResultQuery {
     series: Option<bool>,
 }
 
-/// The result: a run's result (`coopsim-result-v1`, as `coopsim run` prints it) or a
-/// sweep's table (`coopsim-sweep-v1`).
+/// The result: a run's result (`coopsim-result-v1`, as `coopsim run` prints it), a
+/// sweep's table (`coopsim-sweep-v1`) or a class's instructor sheet
+/// (`coopsim-lab-class-v1`; only with the instructor token).
 #[utoipa::path(
     get, path = "/v1/jobs/{id}/result", tag = "jobs",
+    security((), ("instructor_token" = [])),
     params(
         ("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64),
         ResultQuery,
     ),
     responses(
-        (status = 200, description = "The result: a run's (`coopsim-result-v1`) or a sweep's (`coopsim-sweep-v1`)", body = SimResult),
+        (status = 200, description = "The result: a run's (`coopsim-result-v1`), a sweep's (`coopsim-sweep-v1`) or a class's instructor sheet (`coopsim-lab-class-v1`, with the instructor token)", body = SimResult),
         (status = 400, description = "Bad id or query parameter", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "A class's result without the instructor token, or with another one", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A class's result asked with a token of a server without an instructor token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "Not finished, failed or cancelled", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
@@ -518,10 +563,11 @@ async fn get_result(
     State(s): State<AppState>,
     Path(id): Path<String>,
     ApiQuery(q): ApiQuery<ResultQuery>,
+    credentials: labs::Credentials,
 ) -> ApiResult<Response> {
     let id = parse_id(&id)?;
     let series = q.series.unwrap_or(true);
-    let (rec, mut text) = finished_result(&s, id).await?;
+    let (rec, mut text) = finished_result(&s, id, &credentials).await?;
     if !series && rec.kind == JobKind::Run {
         // Parsing a large stored result is CPU work: off the executor.
         text = tokio::task::spawn_blocking(move || -> ApiResult<String> {
@@ -647,25 +693,36 @@ pub fn sweep_csv(r: &SweepResult) -> CsvResult {
     csv_text(w)
 }
 
-/// The time series of a run as CSV (one row per recorded sample), or a sweep's table.
+/// The time series of a run as CSV (one row per recorded sample), a sweep's table, or a
+/// class's instructor sheet (the columns `coopsim lab grade` reads; instructor only).
 #[utoipa::path(
     get, path = "/v1/jobs/{id}/series.csv", tag = "jobs",
+    security((), ("instructor_token" = [])),
     params(("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64)),
     responses(
         (status = 200, description = "CSV (RFC 4180) with a header row", body = String, content_type = "text/csv"),
         (status = 400, description = "Bad id", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "A class's result without the instructor token, or with another one", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A class's result asked with a token of a server without an instructor token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "Not finished", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
-async fn get_series_csv(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
+async fn get_series_csv(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    credentials: labs::Credentials,
+) -> ApiResult<Response> {
     let id = parse_id(&id)?;
-    let (rec, text) = finished_result(&s, id).await?;
+    let (rec, text) = finished_result(&s, id, &credentials).await?;
     let csv = tokio::task::spawn_blocking(move || -> Result<String, String> {
         match rec.kind {
             JobKind::Run => run_csv(&serde_json::from_str(&text).map_err(|e| e.to_string())?),
             JobKind::Sweep => sweep_csv(&serde_json::from_str(&text).map_err(|e| e.to_string())?),
+            JobKind::Class => {
+                crate::labs::sheet_csv(&serde_json::from_str(&text).map_err(|e| e.to_string())?)
+            }
         }
     })
     .await
@@ -702,17 +759,21 @@ struct PlotQuery {
 }
 
 /// A plot as SVG: for runs `abs-errors`, `rel-errors`, `internal-forces` or `lyapunov`;
-/// for sweeps any summary column (e.g. `h_int_0.svg?parameter=0`) against a parameter.
+/// for sweeps any summary column (e.g. `h_int_0.svg?parameter=0`) against a parameter;
+/// for classes `answers` (every question's answers across the class; instructor only).
 #[utoipa::path(
     get, path = "/v1/jobs/{id}/plots/{file}", tag = "jobs",
+    security((), ("instructor_token" = [])),
     params(
         ("id" = u64, Path, description = "Job id", minimum = 1, maximum = 9223372036854775807_u64),
-        ("file" = String, Path, description = "`abs-errors.svg`, `rel-errors.svg`, `internal-forces.svg`, `lyapunov.svg`; for sweeps `<column>.svg`"),
+        ("file" = String, Path, description = "`abs-errors.svg`, `rel-errors.svg`, `internal-forces.svg`, `lyapunov.svg`; for sweeps `<column>.svg`; for classes `answers.svg`"),
         PlotQuery,
     ),
     responses(
         (status = 200, description = "SVG image", body = String, content_type = "image/svg+xml"),
         (status = 400, description = "Bad id or query parameter", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "A class's result without the instructor token, or with another one", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A class's result asked with a token of a server without an instructor token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job or plot", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "Not finished", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
@@ -722,6 +783,7 @@ async fn get_plot(
     State(s): State<AppState>,
     Path((id, file)): Path<(String, String)>,
     ApiQuery(q): ApiQuery<PlotQuery>,
+    credentials: labs::Credentials,
 ) -> ApiResult<Response> {
     let id = parse_id(&id)?;
     let (w, h) = (
@@ -737,7 +799,7 @@ async fn get_plot(
             ))
         })?
         .to_string();
-    let (rec, text) = finished_result(&s, id).await?;
+    let (rec, text) = finished_result(&s, id, &credentials).await?;
     let svg = tokio::task::spawn_blocking(move || -> ApiResult<String> {
         let mut svg = String::new();
         {
@@ -761,6 +823,13 @@ async fn get_plot(
                         return Err(ApiError::not_found(format!("no sweep column {name:?}; known: {}", known.join(", "))));
                     }
                     draw_sweep(&area, &r, param, &name).map_err(|e| ApiError::internal(format!("plotting failed: {e}")))?;
+                }
+                JobKind::Class => {
+                    if name != "answers" {
+                        return Err(ApiError::not_found(format!("no plot {name:?}; a class has answers.svg")));
+                    }
+                    let r: crate::labs::LabClassSheet = serde_json::from_str(&text).map_err(|e| ApiError::unavailable(e.to_string()))?;
+                    crate::labs::draw_class(&area, &r).map_err(|e| ApiError::internal(format!("plotting failed: {e}")))?;
                 }
             }
         }
@@ -891,15 +960,19 @@ async fn get_preset(Path(name): Path<String>) -> ApiResult<Json<PresetDetail>> {
 
 /// The JSON Schema (2020-12) of scenario format v1.
 pub fn scenario_json_schema() -> serde_json::Value {
+    json_schema_of::<coopsim_api::Scenario>("/v1/schema/scenario", "coopsim scenario format v1")
+}
+
+/// The JSON Schema (2020-12) of a wire type, with its dependencies under `$defs`.
+pub fn json_schema_of<T: ToSchema>(id: &str, title: &str) -> serde_json::Value {
     use utoipa::PartialSchema;
     let mut deps = Vec::new();
-    <coopsim_api::Scenario as ToSchema>::schemas(&mut deps);
+    <T as ToSchema>::schemas(&mut deps);
     let mut defs = serde_json::Map::new();
     for (name, schema) in deps {
         defs.insert(name, serde_json::to_value(schema).unwrap_or_default());
     }
-    let mut root = serde_json::to_value(<coopsim_api::Scenario as PartialSchema>::schema())
-        .unwrap_or_default();
+    let mut root = serde_json::to_value(<T as PartialSchema>::schema()).unwrap_or_default();
     fn rewrite(v: &mut serde_json::Value) {
         match v {
             serde_json::Value::Object(map) => {
@@ -922,8 +995,8 @@ pub fn scenario_json_schema() -> serde_json::Value {
             "$schema".into(),
             "https://json-schema.org/draft/2020-12/schema".into(),
         );
-        map.insert("$id".into(), "/v1/schema/scenario".into());
-        map.insert("title".into(), "coopsim scenario format v1".into());
+        map.insert("$id".into(), id.into());
+        map.insert("title".into(), title.into());
         map.insert("$defs".into(), defs);
     }
     root
@@ -932,7 +1005,12 @@ pub fn scenario_json_schema() -> serde_json::Value {
 /// The JSON Schema of scenario format v1 (for editors and client generators).
 #[utoipa::path(get, path = "/v1/schema/scenario", tag = "catalogue", responses((status = 200, description = "JSON Schema 2020-12", body = Object, content_type = "application/schema+json")))]
 async fn scenario_schema() -> Response {
-    let mut r = Json(scenario_json_schema()).into_response();
+    schema_response(scenario_json_schema())
+}
+
+/// A JSON Schema document as `application/schema+json`.
+fn schema_response(schema: serde_json::Value) -> Response {
+    let mut r = Json(schema).into_response();
     r.headers_mut().insert(
         header::CONTENT_TYPE,
         HeaderValue::from_static("application/schema+json"),

@@ -17,6 +17,10 @@
 //! store as it finishes ([`JobStore::put_sweep_row`]); a re-run after a crash or a
 //! shutdown reads those rows back and runs only the missing runs.
 
+mod class;
+
+pub use class::ClassSpec;
+
 use crate::metrics::Metrics;
 use crate::pool::SimPool;
 use crate::store::{JobRecord, JobStore, NewJob, Outcome, Started, StoreError};
@@ -72,12 +76,14 @@ impl Default for Limits {
 }
 
 /// What a worker runs; persisted as the job's spec (resolved at submission, so a later
-/// change of a preset does not change a stored job).
+/// change of a preset does not change a stored job). `Class`: a teaching lab for a class
+/// ([`class`]).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum JobSpec {
     Run { scenario: Box<Scenario> },
     Sweep { sweep: SweepSpec },
+    Class { class: ClassSpec },
 }
 
 /// A submission that passed validation.
@@ -301,6 +307,7 @@ impl Manager {
             kind: match sub.spec {
                 JobSpec::Run { .. } => JobKind::Run,
                 JobSpec::Sweep { .. } => JobKind::Sweep,
+                JobSpec::Class { .. } => JobKind::Class,
             },
             label: sub.label,
             name: sub.name,
@@ -542,6 +549,7 @@ impl Manager {
         let (outcome, progress) = match serde_json::from_str::<JobSpec>(&rec.spec) {
             Ok(JobSpec::Run { scenario }) => self.run_single(*scenario, &live, permit).await,
             Ok(JobSpec::Sweep { sweep }) => self.run_sweep(id, sweep, &live, permit).await,
+            Ok(JobSpec::Class { class }) => self.run_class(id, class, &live, permit).await,
             Err(e) => (
                 Outcome::Failed {
                     error: internal(format!("stored job spec unreadable: {e}")),

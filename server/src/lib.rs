@@ -4,6 +4,7 @@
 //!
 //! * [`api`]: the `/v1` routes and their OpenAPI document;
 //! * [`jobs`]: queue, workers, cancellation, progress, shutdown;
+//! * [`labs`]: teaching labs: the instructor token, class sheets, grading;
 //! * [`store`]: the persistence trait and its SQLite implementation;
 //! * [`problem`]: RFC 9457 problem details and the body and query extractors;
 //! * [`web`]: the page's files and their headers;
@@ -11,6 +12,7 @@
 
 pub mod api;
 pub mod jobs;
+pub mod labs;
 pub mod metrics;
 pub mod pool;
 pub mod problem;
@@ -53,6 +55,8 @@ pub struct ServeConfig {
     /// Other origins (`scheme://host[:port]`) whose pages may call the API. None by
     /// default: only the page served here (same origin).
     pub cors_origins: Vec<HeaderValue>,
+    /// The instructor token that unlocks the labs' answers (`None`: answers are off).
+    pub instructor_token: Option<labs::InstructorToken>,
 }
 
 impl Default for ServeConfig {
@@ -65,6 +69,7 @@ impl Default for ServeConfig {
             web_dir: default_web_dir(),
             shutdown_grace: Duration::from_secs(10),
             cors_origins: Vec::new(),
+            instructor_token: None,
         }
     }
 }
@@ -103,7 +108,10 @@ pub fn app_with_routes(
     extra: Router<api::AppState>,
 ) -> Router {
     let (api, openapi) = api::router(&manager.limits);
-    let state = api::AppState { manager };
+    let state = api::AppState {
+        manager,
+        instructor: config.instructor_token.clone().map(Arc::new),
+    };
     let mut router = api
         .merge(extra)
         .route("/v1/{*rest}", axum::routing::any(api::api_not_found))
@@ -125,7 +133,7 @@ pub fn app_with_routes(
             CorsLayer::new()
                 .allow_origin(AllowOrigin::list(config.cors_origins.clone()))
                 .allow_methods([Method::GET, Method::POST, Method::DELETE])
-                .allow_headers([header::CONTENT_TYPE])
+                .allow_headers([header::CONTENT_TYPE, header::AUTHORIZATION])
                 .expose_headers([header::LOCATION, header::RETRY_AFTER])
                 .max_age(Duration::from_secs(600)),
         );
@@ -237,7 +245,7 @@ impl Server {
                 })
                 .await
         });
-        tracing::info!(%addr, db = %config.db.display(), workers = config.limits.workers, "coopsim serving");
+        tracing::info!(%addr, db = %config.db.display(), workers = config.limits.workers, instructor_token = config.instructor_token.is_some(), "coopsim serving");
         Ok(Server {
             addr,
             manager,

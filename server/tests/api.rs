@@ -498,6 +498,11 @@ async fn openapi_is_3_1_covers_every_route_and_refs_resolve() {
         ("/v1/presets", "get"),
         ("/v1/presets/{name}", "get"),
         ("/v1/schema/scenario", "get"),
+        ("/v1/labs", "get"),
+        ("/v1/labs/{id}", "get"),
+        ("/v1/labs/{id}/variants/{seed}", "get"),
+        ("/v1/labs/{id}/class", "post"),
+        ("/v1/schema/lab", "get"),
         ("/healthz", "get"),
         ("/metrics", "get"),
     ];

@@ -7,6 +7,9 @@
 mod common;
 
 use common::*;
+use coopsim_api::{JobKind, Progress};
+use coopsim_server::labs::InstructorToken;
+use coopsim_server::store::{JobStore, NewJob};
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::Ordering::SeqCst;
@@ -30,6 +33,139 @@ fn documented(doc: &Value) -> Documented {
         }
     }
     out
+}
+
+const TOKEN: &str = "contract-token-0123456789";
+/// The cheapest lab to compute.
+const LAB: &str = "quaternion-equilibria";
+
+/// The lab routes' statuses (those that need a queue full or the store failing are
+/// produced next to the job routes' ones): `s` has an instructor token, `open` none.
+async fn lab_routes(
+    c: &mut Checker,
+    s: &TestServer,
+    open: &TestServer,
+    open_store: &std::sync::Arc<flaky::Flaky>,
+) {
+    let h = s.http.clone();
+    let u = |p: &str| s.url(p);
+    c.call("GET", "/v1/labs", h.get(u("/v1/labs"))).await;
+    c.call("GET", "/v1/schema/lab", h.get(u("/v1/schema/lab")))
+        .await;
+    for id in [LAB, "no-such-lab"] {
+        c.call("GET", "/v1/labs/{id}", h.get(u(&format!("/v1/labs/{id}"))))
+            .await;
+    }
+    let variant = "/v1/labs/{id}/variants/{seed}";
+    let v = |lab: &str, seed: &str| format!("/v1/labs/{lab}/variants/{seed}");
+    c.call("GET", variant, h.get(u(&v(LAB, "7")))).await;
+    c.call("GET", variant, h.get(u(&v(LAB, "7"))).bearer_auth(TOKEN))
+        .await;
+    c.call("GET", variant, h.get(u(&v(LAB, "7"))).bearer_auth("wrong"))
+        .await;
+    c.call("GET", variant, h.get(u(&v(LAB, "x")))).await;
+    c.call("GET", variant, h.get(u(&v("nope", "7")))).await;
+    c.call(
+        "GET",
+        variant,
+        open.http.get(open.url(&v(LAB, "7"))).bearer_auth(TOKEN),
+    )
+    .await;
+    // The class: every way of getting it wrong, then one that is queued.
+    let route = "/v1/labs/{id}/class";
+    let class = u(&format!("/v1/labs/{LAB}/class"));
+    let post = || h.post(&class).bearer_auth(TOKEN);
+    let good = json!({"students": ["ada"], "label": "contract"});
+    c.call("POST", route, h.post(&class).json(&good)).await;
+    c.call(
+        "POST",
+        route,
+        h.post(&class).bearer_auth("wrong").json(&good),
+    )
+    .await;
+    c.call(
+        "POST",
+        route,
+        open.http
+            .post(open.url(&format!("/v1/labs/{LAB}/class")))
+            .bearer_auth(TOKEN)
+            .json(&good),
+    )
+    .await;
+    c.call(
+        "POST",
+        route,
+        post().json(&good).header("origin", "http://evil.example"),
+    )
+    .await;
+    c.call(
+        "POST",
+        route,
+        post()
+            .header("content-type", "application/json")
+            .body("{\"students\":"),
+    )
+    .await;
+    c.call(
+        "POST",
+        route,
+        post().header("content-type", "text/plain").body("{}"),
+    )
+    .await;
+    c.call(
+        "POST",
+        route,
+        post()
+            .header("content-type", "application/json")
+            .body(format!("{{\"students\": [\"{}\"]}}", "y".repeat(300 << 10))),
+    )
+    .await;
+    c.call("POST", route, post().json(&json!({"students": []})))
+        .await;
+    c.call(
+        "POST",
+        route,
+        h.post(u("/v1/labs/nope/class"))
+            .bearer_auth(TOKEN)
+            .json(&good),
+    )
+    .await;
+    let (status, body) = c.call("POST", route, post().json(&good)).await;
+    assert_eq!(status, 202, "{body}");
+    let id: Value = serde_json::from_str(&body).unwrap();
+    let id = id["id"].as_u64().unwrap();
+    // A class's result, sheet and plot: 401 without the token (here), 403 on a server
+    // without one (a class job stored there, e.g. before a restart without the token).
+    let stored = open_store
+        .insert(
+            &NewJob {
+                kind: JobKind::Class,
+                label: None,
+                name: None,
+                spec: "{}".into(),
+                progress: Progress::default(),
+            },
+            0,
+        )
+        .unwrap();
+    for (route, file) in [
+        ("/v1/jobs/{id}/result", ""),
+        ("/v1/jobs/{id}/series.csv", ""),
+        ("/v1/jobs/{id}/plots/{file}", "answers.svg"),
+    ] {
+        let at = |id: u64| {
+            route
+                .replace("{id}", &id.to_string())
+                .replace("{file}", file)
+        };
+        c.call("GET", route, h.get(u(&at(id)))).await;
+        c.call(
+            "GET",
+            route,
+            open.http.get(open.url(&at(stored.id))).bearer_auth(TOKEN),
+        )
+        .await;
+    }
 }
 
 struct Checker {
@@ -83,7 +219,17 @@ async fn every_route_answers_its_documented_statuses_and_content_types() {
     let dir = tempfile::tempdir().unwrap();
     let mut l = limits(1);
     l.queue_limit = 2;
-    let (mut s, store) = start_flaky(&dir.path().join("db"), l).await;
+    // This server has an instructor token; `open` below has none.
+    let db = dir.path().join("db");
+    let store = flaky::Flaky::open(&db);
+    let mut cfg = config(&db, l);
+    cfg.instructor_token = Some(InstructorToken::new(TOKEN).unwrap());
+    let mut s = serve(
+        coopsim_server::Server::start_with_store(cfg, store.clone())
+            .await
+            .unwrap(),
+    );
+    let (mut open, open_store) = start_flaky(&dir.path().join("open.db"), limits(1)).await;
     let (_, doc) = s.get("/openapi.json").await;
     let mut c = Checker {
         doc: documented(&doc),
@@ -150,6 +296,14 @@ async fn every_route_answers_its_documented_statuses_and_content_types() {
         "POST",
         "/v1/jobs",
         post(json_body(short("consistent", 0.2)), "application/json"),
+    )
+    .await; // 429: queue full
+    let class = format!("/v1/labs/{LAB}/class");
+    let one_student = json!({"students": ["ada"]});
+    c.call(
+        "POST",
+        "/v1/labs/{id}/class",
+        h.post(u(&class)).bearer_auth(TOKEN).json(&one_student),
     )
     .await; // 429: queue full
     // GET /v1/jobs
@@ -349,10 +503,18 @@ async fn every_route_answers_its_documented_statuses_and_content_types() {
         post(json_body(short("consistent", 0.2)), "application/json"),
     )
     .await;
+    c.call(
+        "POST",
+        "/v1/labs/{id}/class",
+        h.post(u(&class)).bearer_auth(TOKEN).json(&one_student),
+    )
+    .await;
     store.all.store(false, SeqCst);
     s.post(&format!("/v1/jobs/{running}/cancel"), &json!({}))
         .await;
     s.wait_terminal(running).await;
+    lab_routes(&mut c, &s, &open, &open_store).await;
+    open.stop().await;
 
     let missing: Vec<String> = c
         .doc

@@ -142,9 +142,9 @@ pub fn refine(doc: &mut Value, limits: &Limits) {
     if let Some(content) = doc
         .pointer_mut("/paths/~1v1~1jobs~1{id}~1result/get/responses/200/content/application~1json")
     {
-        content["schema"] =
-            json!({ "oneOf": [schema_ref("SimResult"), schema_ref("SweepResult")] });
+        content["schema"] = json!({ "oneOf": [schema_ref("SimResult"), schema_ref("SweepResult"), schema_ref("LabClassSheet")] });
     }
+    labs(doc, limits);
     // Each event of the stream (OpenAPI 3.1: the schema of a text/event-stream is the
     // schema of one event): `progress` with a Progress, then one `status` with the Job.
     if let Some(content) = doc
@@ -193,6 +193,68 @@ pub fn refine(doc: &mut Value, limits: &Limits) {
         })
         .collect();
     if let Some(created) = doc.pointer_mut("/paths/~1v1~1jobs/post/responses/202") {
+        created["links"] = Value::Object(links.clone());
+    }
+    if let Some(created) = doc.pointer_mut("/paths/~1v1~1labs~1{id}~1class/post/responses/202") {
+        let mut links = links;
+        if let Some(plot) = links.get_mut("GetPlot") {
+            plot["parameters"]["file"] = json!("answers.svg");
+        }
         created["links"] = Value::Object(links);
+    }
+}
+
+/// The lab routes: the instructor token as a bearer scheme, the shipped lab ids, the
+/// class request's list of students.
+fn labs(doc: &mut Value, limits: &Limits) {
+    if let Some(components) = doc
+        .pointer_mut("/components")
+        .and_then(Value::as_object_mut)
+    {
+        components.insert(
+            "securitySchemes".into(),
+            json!({ "instructor_token": {
+                "type": "http", "scheme": "bearer",
+                "description": "The server's instructor token (`--instructor-token`, `COOPSIM_INSTRUCTOR_TOKEN`): unlocks the labs' answers and class sheets. A server without one gives no answers (403)."
+            } }),
+        );
+    }
+    let ids: Vec<String> = super::labs::shipped()
+        .iter()
+        .map(|l| l.id.clone())
+        .collect();
+    for route in [
+        "/v1/labs/{id}",
+        "/v1/labs/{id}/variants/{seed}",
+        "/v1/labs/{id}/class",
+    ] {
+        let at = format!("/paths/{}", route.replace('/', "~1"));
+        let Some(item) = doc.pointer_mut(&at).and_then(Value::as_object_mut) else {
+            continue;
+        };
+        for op in item.values_mut() {
+            for p in op["parameters"].as_array_mut().into_iter().flatten() {
+                if p["name"] == "id" {
+                    p["schema"] = json!({ "type": "string", "enum": ids });
+                }
+            }
+        }
+    }
+    if let Some(req) = doc.pointer_mut("/components/schemas/LabClassRequest") {
+        req["properties"]["students"] = json!({
+            "type": "array",
+            "minItems": 1,
+            "maxItems": limits.max_sweep_runs,
+            "uniqueItems": true,
+            "items": {
+                "type": "string",
+                "minLength": 1,
+                "maxLength": crate::labs::STUDENT_MAX,
+                "pattern": "^[^\\s\\x00-\\x1f\\x7f]([^\\x00-\\x1f\\x7f]*[^\\s\\x00-\\x1f\\x7f])?$",
+                "description": "A student id: no control characters, no blanks around it (ids equal without their blanks count as repeated, 422)."
+            },
+            "description": "The students' ids, each giving its variant (FNV-1a hash of the id)."
+        });
+        req["properties"]["label"] = label_schema();
     }
 }

@@ -43,6 +43,7 @@ pub fn config(db: &Path, limits: Limits) -> ServeConfig {
         web_dir: None,
         shutdown_grace: Duration::from_secs(10),
         cors_origins: Vec::new(),
+        instructor_token: None,
     }
 }
 
