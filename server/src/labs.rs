@@ -803,6 +803,38 @@ mod tests {
         assert!(svg.contains("3 students"));
     }
 
+    /// Question ids that do not sort as listed (`q10` before `q9` as text) still get
+    /// their answers under their own columns, and the sheet reads back.
+    #[test]
+    fn sheet_columns_follow_the_answers_whatever_the_ids() {
+        let mut lab = labs::lab("quaternion-equilibria").unwrap();
+        for (q, id) in lab.questions.iter_mut().zip(["q9", "q10", "q8", "q1"]) {
+            q.id = id.into();
+        }
+        let answers: BTreeMap<String, AnswerValue> = [
+            ("q9", AnswerValue::Number(9.0)),
+            ("q10", AnswerValue::Number(10.0)),
+            ("q8", AnswerValue::Number(8.0)),
+            ("q1", AnswerValue::Choice("B".into())),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let v = labs::variant(&lab, labs::seed_of("ada"), Some("ada")).unwrap();
+        let row = LabClassRow {
+            index: 0,
+            student: "ada".into(),
+            seed: v.seed,
+            values: v.values,
+            status: JobStatus::Succeeded,
+            error: None,
+            answers: answers.clone(),
+        };
+        let csv = sheet_csv(&class_sheet(&lab, vec![row], 0.0)).unwrap();
+        let back = read_sheet(&lab, "s.csv", &csv).unwrap();
+        assert_eq!(back["ada"].answers, answers, "{csv}");
+    }
+
     #[test]
     fn student_ids_are_trimmed_and_unique() {
         let ids = |v: &[&str]| check_students(&v.iter().map(|s| s.to_string()).collect::<Vec<_>>());

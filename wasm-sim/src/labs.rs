@@ -458,7 +458,9 @@ pub fn grade(
 }
 
 /// The column names of an instructor sheet: student, seed, the variant's parameters (by
-/// name), then one column per question.
+/// name), then one column per question, in the order of the question ids (the order in
+/// which [`sheet_row`] writes the answers, so a lab whose ids do not sort as they are
+/// listed, e.g. `q10` after `q9`, still gets each answer under its own column).
 pub fn sheet_columns(lab: &Lab) -> Vec<String> {
     let mut cols = vec!["student".to_string(), "seed".to_string()];
     cols.extend(
@@ -466,7 +468,9 @@ pub fn sheet_columns(lab: &Lab) -> Vec<String> {
             .iter()
             .map(|p| format!("{} [{}]", p.name, p.unit)),
     );
-    cols.extend(lab.questions.iter().map(|q| q.id.clone()));
+    let mut ids: Vec<String> = lab.questions.iter().map(|q| q.id.clone()).collect();
+    ids.sort();
+    cols.extend(ids);
     cols
 }
 
