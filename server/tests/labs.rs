@@ -223,6 +223,13 @@ async fn answers_only_with_the_instructor_token() {
     let end = wait_end(&s, id).await;
     assert_eq!(end["status"], "succeeded");
     assert!(!end.to_string().contains("answers"));
+    // Its event stream is a job's: the final status, without answers.
+    let events = s.text(&format!("/v1/jobs/{id}/events")).await;
+    assert!(
+        events.contains("event: status") && events.contains("\"kind\":\"class\""),
+        "{events}"
+    );
+    assert!(!events.contains("answers"), "{events}");
     for route in ["result", "series.csv", "plots/answers.svg"] {
         let path = format!("/v1/jobs/{id}/{route}");
         for t in [None, Some(WRONG)] {
