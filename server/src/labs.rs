@@ -188,10 +188,10 @@ pub fn check_students(students: &[String]) -> Result<Vec<String>, (Option<usize>
     let mut out = Vec::with_capacity(students.len());
     for (i, s) in students.iter().enumerate() {
         let t = s.trim();
-        if t.is_empty() {
+        if t.chars().all(|c| c == '\u{feff}') {
             return Err((Some(i), "a student id is not blank".into()));
         }
-        if t.chars().count() > STUDENT_MAX {
+        if s.chars().count() > STUDENT_MAX {
             return Err((
                 Some(i),
                 format!("a student id has at most {STUDENT_MAX} characters"),

@@ -250,8 +250,8 @@ fn labs(doc: &mut Value, limits: &Limits) {
                 "type": "string",
                 "minLength": 1,
                 "maxLength": crate::labs::STUDENT_MAX,
-                "pattern": "^[^\\s\\x00-\\x1f\\x7f]([^\\x00-\\x1f\\x7f]*[^\\s\\x00-\\x1f\\x7f])?$",
-                "description": "A student id: no control characters, no blanks around it (ids equal without their blanks count as repeated, 422)."
+                "pattern": "^[^\\x00-\\x1f\\x7f-\\x9f]*[^\\s\\x00-\\x1f\\x7f-\\x9f][^\\x00-\\x1f\\x7f-\\x9f]*$",
+                "description": "A student id: not blank, no control characters; blanks around it are ignored (so ids equal without them count as repeated: 422)."
             },
             "description": "The students' ids, each giving its variant (FNV-1a hash of the id)."
         });
