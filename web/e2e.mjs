@@ -37,12 +37,15 @@ const TIMEOUT_MS = 60000;
 // A bound for the 5 s local run that a loaded machine stays far below (its target is 1 s;
 // 1.2 s was seen on a clone whose machine was building at the same time).
 const LOCAL_RUN_BOUND_MS = 20000;
-// A guard on the compressed wasm download. The "Arms from URDF" issue's target is 320 KB;
-// the module is 395 KB (BENCHMARKS.md, "Browser module size": the URDF reader, n-generic
-// kernels, inverse kinematics and the task-space prediction add 115 KB to the 280 KB of the
-// PUMA-only module, and the cuts that would reach 320 KB cost the simulation 7x in speed).
-// The guard stops further growth; it is not the target.
-const WASM_GZIP_BUDGET = 400 * 1024;
+// A guard on the compressed wasm download, not a target (BENCHMARKS.md, "Browser module
+// size"). The "Arms from URDF" issue's target of 320 KB is missed: the URDF reader,
+// n-generic kernels, inverse kinematics and the task-space prediction took the 280 KB
+// PUMA-only module to 394 KB (the cuts that would reach 320 KB cost the simulation 7x in
+// speed), and the teaching labs took it to 472 KB (serde for the lab format, the SVG
+// figure export's second copy of the plot code, the lab engine, the six lab files). The
+// guard stops growth beyond that; loading the labs as a second module only when the Labs
+// view opens is the way back under 400 KB for the simulator.
+const WASM_GZIP_BUDGET = 480 * 1024;
 // app.js's SSE_GIVE_UP_MS: how long the page tries to reconnect a job's event stream.
 const PAGE_SSE_GIVE_UP_MS = 20000;
 // Within that time the page retries with a backoff from 0.5 s to 4 s: about 8 attempts,
