@@ -14,18 +14,18 @@
 #    acceleration and contact wrenches at that state.
 # 4. Times Pinocchio's constraintDynamics (2 x 6D contact) + integrate and coopsim's
 #    closed-chain evaluation at the same state, interleaved ROUNDS times, and prints both
-#    medians and the ratio coopsim / Pinocchio.
+#    (10th percentile, median and fastest of the batch means) and the ratio coopsim / Pinocchio.
 # 5. Counts instructions per evaluation of both with callgrind (N = 0 and N = 10000 runs,
 #    the difference over 10000), unless CALLGRIND=0.
 #
-# Environment: PRESET, ROUNDS (5), BATCHES (1000) and BATCH (100) evaluations per timing
+# Environment: PRESET, ROUNDS (10), BATCHES (500) and BATCH (100) evaluations per timing
 # batch (short batches: fewer of them are hit by other tenants' time slices), PIN_VERSION (4.1.0), EIGEN_VERSION (3.4.1), CALLGRIND (1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PRESET=${PRESET:-inconsistent_pd}
-ROUNDS=${ROUNDS:-5}
-BATCHES=${BATCHES:-1000}
+ROUNDS=${ROUNDS:-10}
+BATCHES=${BATCHES:-500}
 BATCH=${BATCH:-100}
 PIN_VERSION=${PIN_VERSION:-4.1.0}
 EIGEN_VERSION=${EIGEN_VERSION:-3.4.1}
@@ -69,7 +69,7 @@ if [ ! -x "$BIN" ] || [ "$SRC" -nt "$BIN" ]; then
   # The compile definitions are those of Pinocchio's CMake target (pinocchioTargets.cmake);
   # no PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION, so every algorithm is compiled here, for
   # this CPU, and nothing is linked from the wheel's libraries.
-  /usr/bin/time -f "compiled in %e s, peak %M KB" nice -n 10 g++ -std=c++17 -O3 -march=native -DNDEBUG \
+  /usr/bin/time -f "compiled in %e s, peak %M KB" nice -n 10 g++ -std=c++17 -O3 -march=native -DNDEBUG -Wno-deprecated-declarations \
     -DBOOST_MPL_LIMIT_LIST_SIZE=30 -DBOOST_MPL_LIMIT_VECTOR_SIZE=30 \
     -DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS -DBOOST_FUSION_INVOKE_MAX_ARITY=12 \
     -isystem "$PREFIX/include" -isystem "$PREFIX/include/eigen3" \
@@ -87,32 +87,31 @@ echo "== $PRESET: physics check"
 "$BIN" check "$SYSTEM"
 
 # --- 4. interleaved timing --------------------------------------------------------------
+# Each program reports the median, the 10th percentile and the fastest of its batch means;
+# the machine is shared, so other tenants' time slices land in some batches (more often in
+# the slower program's): the 10th percentile is the least load-sensitive robust statistic.
 echo
-echo "== timing: $ROUNDS rounds, each $BATCHES batches of $BATCH evaluations per program (medians of the batch means)"
-PIN_MEDIANS=()
-OUR_MEDIANS=()
-PIN_FASTEST=()
-OUR_FASTEST=()
+echo "== timing: $ROUNDS rounds, each $BATCHES batches of $BATCH evaluations per program, interleaved"
+declare -A STAT
 for r in $(seq "$ROUNDS"); do
   p=$("$BIN" time "$SYSTEM" "$BATCHES" "$BATCH")
   o=$("$OURS" time "$PRESET" "$BATCHES" "$BATCH")
   echo "round $r: $p"
   echo "round $r: $o"
-  PIN_MEDIANS+=("$(sed -n 's/.*median \([0-9.]*\) ns.*/\1/p' <<<"$p")")
-  OUR_MEDIANS+=("$(sed -n 's/.*median \([0-9.]*\) ns.*/\1/p' <<<"$o")")
-  PIN_FASTEST+=("$(sed -n 's/.*fastest batch \([0-9.]*\) ns.*/\1/p' <<<"$p")")
-  OUR_FASTEST+=("$(sed -n 's/.*fastest batch \([0-9.]*\) ns.*/\1/p' <<<"$o")")
+  for s in median p10 "fastest batch"; do
+    STAT[pin,$s]+="$(sed -n "s/.*$s \([0-9.]*\) ns.*/\1/p" <<<"$p") "
+    STAT[our,$s]+="$(sed -n "s/.*$s \([0-9.]*\) ns.*/\1/p" <<<"$o") "
+  done
 done
-median() { printf '%s\n' "$@" | sort -g | awk '{v[NR]=$1} END {print (NR%2 ? v[(NR+1)/2] : (v[NR/2]+v[NR/2+1])/2)}'; }
-PIN_T=$(median "${PIN_MEDIANS[@]}")
-OUR_T=$(median "${OUR_MEDIANS[@]}")
+median() { printf '%s\n' $@ | sort -g | awk '{v[NR]=$1} END {print (NR%2 ? v[(NR+1)/2] : (v[NR/2]+v[NR/2+1])/2)}'; }
 echo
-echo "median of the round medians: Pinocchio constraintDynamics + integrate $PIN_T ns, coopsim closed_loop_evaluation $OUR_T ns"
-awk -v o="$OUR_T" -v p="$PIN_T" 'BEGIN {printf "ratio coopsim / Pinocchio (time, medians): %.3f\n", o / p}'
-PIN_F=$(median "${PIN_FASTEST[@]}")
-OUR_F=$(median "${OUR_FASTEST[@]}")
-echo "median of the rounds' fastest batches: Pinocchio $PIN_F ns, coopsim $OUR_F ns"
-awk -v o="$OUR_F" -v p="$PIN_F" 'BEGIN {printf "ratio coopsim / Pinocchio (time, fastest batches): %.3f\n", o / p}'
+echo "over the $ROUNDS rounds (median of each round's statistic):"
+for s in p10 median "fastest batch"; do
+  pt=$(median ${STAT[pin,$s]})
+  ot=$(median ${STAT[our,$s]})
+  awk -v s="$s" -v o="$ot" -v p="$pt" 'BEGIN {
+    printf "  %-13s Pinocchio constraintDynamics + integrate %8.1f ns, coopsim closed_loop_evaluation %7.1f ns, ratio coopsim / Pinocchio %.3f\n", s, p, o, o / p }'
+done
 
 # --- 5. instruction counts ----------------------------------------------------------------
 if [ "$CALLGRIND" != 0 ] && command -v valgrind >/dev/null; then

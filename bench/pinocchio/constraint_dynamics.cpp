@@ -298,8 +298,8 @@ int time_it(System & s, int batches, int batch)
   }
   std::sort(per_eval.begin(), per_eval.end());
   std::printf(
-    "pinocchio constraintDynamics + integrate: median %.1f ns, fastest batch %.1f ns (%d batches of %d; checksum %e)\n",
-    per_eval[per_eval.size() / 2], per_eval[0], batches, batch, sum);
+    "pinocchio constraintDynamics + integrate: median %.1f ns, p10 %.1f ns, fastest batch %.1f ns (%d batches of %d; checksum %e)\n",
+    per_eval[per_eval.size() / 2], per_eval[per_eval.size() / 10], per_eval[0], batches, batch, sum);
   return 0;
 }
 

@@ -167,8 +167,9 @@ fn time(sim: &Simulation, x: &State, batches: usize, batch: usize) -> Result<(),
     }
     per_eval.sort_by(f64::total_cmp);
     println!(
-        "coopsim closed_loop_evaluation: median {:.1} ns, fastest batch {:.1} ns ({batches} batches of {batch}; checksum {sum:e})",
+        "coopsim closed_loop_evaluation: median {:.1} ns, p10 {:.1} ns, fastest batch {:.1} ns ({batches} batches of {batch}; checksum {sum:e})",
         per_eval[per_eval.len() / 2],
+        per_eval[per_eval.len() / 10],
         per_eval[0]
     );
     Ok(())
