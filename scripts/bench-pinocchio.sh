@@ -19,7 +19,8 @@
 #    the difference over 10000), unless CALLGRIND=0.
 #
 # Environment: PRESET, ROUNDS (10), BATCHES (500) and BATCH (100) evaluations per timing
-# batch (short batches: fewer of them are hit by other tenants' time slices), PIN_VERSION (4.1.0), EIGEN_VERSION (3.4.1), CALLGRIND (1).
+# batch (short batches: fewer of them are hit by other tenants' time slices),
+# RUST_TARGET_CPU, PIN_VERSION (4.1.0), EIGEN_VERSION (3.4.1), CALLGRIND (1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -78,8 +79,17 @@ if [ ! -x "$BIN" ] || [ "$SRC" -nt "$BIN" ]; then
 fi
 
 # --- 3. coopsim's side, the system and the physics check ---------------------------------
+# RUST_TARGET_CPU=native (or x86-64-v3) builds coopsim for that CPU too, like the C++ side
+# (-march=native), in its own target directory; the default is the project's generic build.
+RUST_DIR=target
+if [ -n "${RUST_TARGET_CPU:-}" ]; then
+  RUST_DIR=$OUT/rust-$RUST_TARGET_CPU
+  export CARGO_TARGET_DIR=$RUST_DIR RUSTFLAGS="-C target-cpu=$RUST_TARGET_CPU"
+fi
 nice -n 10 cargo build --quiet --release -p coopsim-sim --example pinocchio_pair --example count_evaluations
-OURS=target/release/examples/pinocchio_pair
+unset CARGO_TARGET_DIR RUSTFLAGS
+echo "coopsim: $RUST_DIR/release (target-cpu ${RUST_TARGET_CPU:-generic x86-64})"
+OURS=$RUST_DIR/release/examples/pinocchio_pair
 SYSTEM=$OUT/system-$PRESET.txt
 "$OURS" export "$PRESET" "$SYSTEM"
 echo
@@ -119,8 +129,8 @@ if [ "$CALLGRIND" != 0 ] && command -v valgrind >/dev/null; then
   N=10000
   p0=$(refs "$BIN" count "$SYSTEM" 0)
   p1=$(refs "$BIN" count "$SYSTEM" $N)
-  o0=$(refs target/release/examples/count_evaluations "$PRESET" 0)
-  o1=$(refs target/release/examples/count_evaluations "$PRESET" $N)
+  o0=$(refs "$RUST_DIR"/release/examples/count_evaluations "$PRESET" 0)
+  o1=$(refs "$RUST_DIR"/release/examples/count_evaluations "$PRESET" $N)
   echo
   awk -v p0="$p0" -v p1="$p1" -v o0="$o0" -v o1="$o1" -v n=$N 'BEGIN {
     p = (p1 - p0) / n; o = (o1 - o0) / n;
