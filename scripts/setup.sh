@@ -3,11 +3,23 @@
 #   base: the wasm32 target, wasm-bindgen-cli matching Cargo.lock, web/node_modules
 #         (wasm-opt 132, playwright-core, katex and axe-core, pinned in web/package-lock.json;
 #         npm ci again whenever an installed package differs from the lockfile);
-#   test: also Debian's chromium and chromium-driver (the browser tests) and wrk.
+#         (Debian's nodejs and npm first if the machine has no node);
+#   test: also Debian's chromium and chromium-driver (the browser tests), wrk, and
+#         python3-venv when Python cannot make a virtual environment (schemathesis).
 # Usage: bash scripts/setup.sh [base|test]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-base}
+APT_UPDATED=""
+apt_install() { # Debian packages, as root or through sudo
+  local SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
+  [ -n "$APT_UPDATED" ] || { $SUDO apt-get update -qq; APT_UPDATED=1; }
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "$@" >/dev/null
+}
+if ! command -v node >/dev/null || ! command -v npm >/dev/null; then
+  echo "== installing Debian's nodejs and npm"
+  apt_install nodejs npm
+fi
 rustup target add wasm32-unknown-unknown >/dev/null 2>&1 || rustup target add wasm32-unknown-unknown
 WBG_VER=$(awk '$0=="name = \"wasm-bindgen\""{getline; gsub(/version = |"/,""); print}' Cargo.lock)
 if ! wasm-bindgen --version 2>/dev/null | grep -qx "wasm-bindgen $WBG_VER"; then
@@ -39,9 +51,11 @@ if node_modules_stale; then
 fi
 if [ "$what" = test ]; then
   if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null || ! command -v wrk >/dev/null; then
-    SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
-    $SUDO apt-get update -qq
     # Not Debian's binaryen: its wasm-opt 108 corrupts wasm-bindgen output.
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium chromium-driver wrk >/dev/null
+    apt_install chromium chromium-driver wrk
+  fi
+  # Debian's python3 makes virtual environments only with python3-venv (ensurepip).
+  if ! python3 -c 'import ensurepip, venv' 2>/dev/null; then
+    apt_install python3-venv
   fi
 fi

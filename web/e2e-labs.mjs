@@ -350,10 +350,8 @@ try {
     && p.tries.q1 === 1 && p.tries.q3 === 1 && JSON.stringify(p.steps_done) === '[1,2]', JSON.stringify({ answers: p.answers, tries: p.tries, steps: p.steps_done }));
 
   writeFileSync(join(root, 'target/e2e/lab-progress.json'), progText);
-  // The CLI grader reads the file (once `coopsim lab` exists in the binary under test).
-  let hasGrader = true;
-  try { execFileSync(bin, ['lab', '--help'], { stdio: 'ignore' }); } catch (e) { hasGrader = false; }
-  if (hasGrader) {
+  // The CLI grader reads the file (a required check: the binary has the lab commands).
+  {
     const students = join(tmp, 'students.txt');
     writeFileSync(students, `${STUDENT}\n`);
     const sheet = join(tmp, 'sheet.csv');
@@ -364,8 +362,6 @@ try {
     const g = (Array.isArray(graded) ? graded : graded.grades || [graded]).map((x) => x.grade || x).find((x) => x.student === STUDENT);
     check('coopsim lab grade reads the exported progress: q1 right, q3 wrong, q2 unanswered', g && g.verdicts.q1 === 'right' && g.verdicts.q3 === 'wrong'
       && g.verdicts.q2 === 'unanswered' && g.right === 1, JSON.stringify(g));
-  } else {
-    results.push('note the binary has no `coopsim lab` yet: the progress file was not graded');
   }
 
   // Accessibility of the page with the lab open.

@@ -187,8 +187,8 @@ pub fn check_students(students: &[String]) -> Result<Vec<String>, (Option<usize>
     let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
     let mut out = Vec::with_capacity(students.len());
     for (i, s) in students.iter().enumerate() {
-        let t = s.trim();
-        if t.chars().all(|c| c == '\u{feff}') {
+        let t = coopsim_sim::labs::student_id(s);
+        if t.is_empty() {
             return Err((Some(i), "a student id is not blank".into()));
         }
         if s.chars().count() > STUDENT_MAX {
@@ -553,7 +553,7 @@ pub fn read_sheet(
         let line = record.position().map_or(0, |p| p.line());
         let cell = |c: &str| record.get(col(c)).unwrap_or("").trim();
         let at = |c: &str, problem: String| format!("{name}: line {line}, column {c:?}: {problem}");
-        let student = cell("student").to_string();
+        let student = coopsim_sim::labs::student_id(cell("student")).to_string();
         if student.is_empty() {
             return Err(at("student", "empty".into()));
         }
@@ -659,7 +659,7 @@ pub fn read_progress(name: &str, text: &str) -> Result<LabProgress, String> {
             p.format
         ));
     }
-    if p.student.trim().is_empty() {
+    if coopsim_sim::labs::student_id(&p.student).is_empty() {
         return Err(format!("{name}: /student: empty"));
     }
     Ok(p)
@@ -687,7 +687,7 @@ pub fn grade_progress(
             progress.lab, lab.id
         ));
     }
-    let student = progress.student.trim();
+    let student = coopsim_sim::labs::student_id(&progress.student);
     let entry = sheet
         .get(student)
         .ok_or_else(|| format!("{file}: /student: {student:?} is not on the sheet"))?;
@@ -843,5 +843,8 @@ mod tests {
         assert_eq!(ids(&["ada", "  "]).unwrap_err().0, Some(1));
         assert_eq!(ids(&["a\nb"]).unwrap_err().0, Some(0));
         assert_eq!(ids(&[]).unwrap_err().0, None);
+        // A list saved with a byte-order mark: its first id is the same id (and seed).
+        assert_eq!(ids(&["\u{feff}ada", "bob"]).unwrap(), vec!["ada", "bob"]);
+        assert_eq!(ids(&["\u{feff}ada", "ada"]).unwrap_err().0, Some(1));
     }
 }

@@ -526,8 +526,16 @@ fn json_out(value: &impl serde::Serialize) -> Result<(), Failure> {
         message: format!("cannot serialise: {e}"),
         code: 1,
     })?;
-    println!("{json}");
-    Ok(())
+    // Written with writeln!, not println!: a closed pipe (`coopsim lab … | head`) ends
+    // the output quietly instead of panicking.
+    use std::io::Write;
+    match writeln!(std::io::stdout().lock(), "{json}") {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(Failure {
+            message: format!("cannot write the output: {e}"),
+            code: 1,
+        }),
+        _ => Ok(()),
+    }
 }
 
 /// `coopsim lab ...`.
@@ -536,7 +544,7 @@ fn lab(command: LabCommand) -> Result<(), Failure> {
     use coopsim_sim::labs;
     let load = |arg: &str| class_labs::lab_from_arg(arg).map_err(invalid);
     let seed_of = |who: &Who| match (&who.student, who.seed) {
-        (Some(s), _) => (labs::seed_of(s), Some(s.trim().to_string())),
+        (Some(s), _) => (labs::seed_of(s), Some(labs::student_id(s).to_string())),
         (None, Some(seed)) => (seed, None),
         (None, None) => (0, None),
     };
@@ -579,7 +587,7 @@ fn lab(command: LabCommand) -> Result<(), Failure> {
             let lines: Vec<(usize, String)> = text
                 .lines()
                 .enumerate()
-                .map(|(i, s)| (i + 1, s.trim().to_string()))
+                .map(|(i, s)| (i + 1, labs::student_id(s).to_string()))
                 .filter(|(_, s)| !s.is_empty() && !s.starts_with('#'))
                 .collect();
             let ids: Vec<String> = lines.iter().map(|(_, s)| s.clone()).collect();

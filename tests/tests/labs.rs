@@ -332,3 +332,17 @@ fn a_progress_file_is_graded_against_the_sheet_row() {
     assert_eq!(g.verdicts["q3"], "unreadable");
     assert_eq!(g.verdicts["q4"], "unanswered");
 }
+
+/// A student id is trimmed as JavaScript's `String.trim` trims it (the page), also in the
+/// server and the CLI: a class list saved as "UTF-8 with BOM" starts with U+FEFF, which
+/// Rust's `str::trim` keeps, so the first student got another seed on the sheet than in
+/// the page (found in review). U+0085, which JavaScript keeps, is kept.
+#[test]
+fn a_student_id_is_trimmed_as_the_page_trims_it() {
+    use coopsim_sim::labs::{seed_of, student_id};
+    assert_eq!(student_id("\u{feff}ada.lovelace"), "ada.lovelace");
+    assert_eq!(student_id(" \t ada.lovelace \r\n\u{2003}"), "ada.lovelace");
+    assert_eq!(seed_of("\u{feff}ada.lovelace"), seed_of("ada.lovelace"));
+    assert_eq!(student_id("\u{85}ada\u{85}"), "\u{85}ada\u{85}");
+    assert_ne!(seed_of("\u{85}ada"), seed_of("ada"));
+}

@@ -163,11 +163,20 @@ fn rehome(e: ValidationErrors, at: &str) -> ValidationErrors {
     )
 }
 
-/// The seed of a student id: FNV-1a (64 bit) of the id without surrounding blanks,
-/// never 0 (0 is the reference variant).
+/// A student id without what surrounds it: the characters JavaScript's `String.trim`
+/// removes (Unicode white space and line terminators, and U+FEFF, the byte-order mark a
+/// class list saved as "UTF-8 with BOM" starts with), so that the page, the server and
+/// the CLI give one id, and one seed, for the same text. Rust's `str::trim` keeps U+FEFF
+/// and removes U+0085, which JavaScript keeps.
+pub fn student_id(text: &str) -> &str {
+    text.trim_matches(|c: char| c == '\u{feff}' || (c.is_whitespace() && c != '\u{85}'))
+}
+
+/// The seed of a student id: FNV-1a (64 bit) of [`student_id`] of the text, never 0 (0
+/// is the reference variant).
 pub fn seed_of(student: &str) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in student.trim().bytes() {
+    for b in student_id(student).bytes() {
         h ^= u64::from(b);
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
@@ -238,7 +247,7 @@ pub fn variant(
     }
     Ok(LabVariant {
         lab: lab.id.clone(),
-        student: student.map(|s| s.trim().to_string()),
+        student: student.map(|s| student_id(s).to_string()),
         seed,
         values,
         steps,

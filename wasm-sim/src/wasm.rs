@@ -440,7 +440,7 @@ pub fn lab_seed(student: &str) -> String {
 #[wasm_bindgen]
 pub fn lab_variant(id: &str, student: &str, seed: &str) -> Result<String, JsError> {
     let lab = &find_lab(id)?.0;
-    let student = Some(student.trim()).filter(|s| !s.is_empty());
+    let student = Some(labs::student_id(student)).filter(|s| !s.is_empty());
     let seed = match student {
         Some(s) => labs::seed_of(s),
         None => parse_seed(seed)?,
