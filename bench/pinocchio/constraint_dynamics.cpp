@@ -15,7 +15,12 @@
 //   constraint_dynamics time SYSTEM BATCHES BATCH     median ns of one evaluation
 //   constraint_dynamics count SYSTEM N                N evaluations (for callgrind)
 
-#include <pinocchio/multibody.hpp>
+#if __has_include(<pinocchio/multibody.hpp>) // Pinocchio 4
+  #include <pinocchio/multibody.hpp>
+#else // Pinocchio 3 (PIN_VERSION=3.9.0)
+  #include <pinocchio/multibody/data.hpp>
+  #include <pinocchio/multibody/model.hpp>
+#endif
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 
@@ -179,9 +184,25 @@ void set_baumgarte(System & s, double rate)
 {
   for (auto & c : s.contacts)
   {
+#if PINOCCHIO_VERSION_AT_LEAST(4, 0, 0)
     c.baumgarte_corrector_parameters().Kp = rate * rate;
     c.baumgarte_corrector_parameters().Kd = 2.0 * rate;
+#else
+    c.corrector.Kp.setConstant(rate * rate);
+    c.corrector.Kd.setConstant(2.0 * rate);
+#endif
   }
+}
+
+void init_constraint_dynamics(
+  System & s, pin::Data & data, std::vector<pin::RigidConstraintData> & cdata)
+{
+#if PINOCCHIO_VERSION_AT_LEAST(4, 0, 0)
+  pin::initConstraintDynamics(s.model, data, s.contacts, cdata);
+#else
+  (void)cdata;
+  pin::initConstraintDynamics(s.model, data, s.contacts);
+#endif
 }
 
 static double max_abs(const VectorXd & v)
@@ -196,7 +217,7 @@ int check(System & s)
   std::vector<pin::RigidConstraintData> cdata;
   for (const auto & c : s.contacts)
     cdata.push_back(pin::RigidConstraintData(c));
-  pin::initConstraintDynamics(s.model, data, s.contacts, cdata);
+  init_constraint_dynamics(s, data, cdata);
   pin::ProximalSettings settings;
   const VectorXd a = pin::constraintDynamics(s.model, data, s.q, s.v, s.tau, s.contacts, cdata, settings);
 
@@ -266,7 +287,7 @@ struct Bench
     set_baumgarte(s, s.baumgarte_rate); // coopsim stabilises with the same rate
     for (const auto & c : s.contacts)
       cdata.push_back(pin::RigidConstraintData(c));
-    pin::initConstraintDynamics(s.model, data, s.contacts, cdata);
+    init_constraint_dynamics(s, data, cdata);
     v_next.resize(s.model.nv);
     q_next.resize(s.model.nq);
   }
