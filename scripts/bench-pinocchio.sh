@@ -7,7 +7,7 @@
 # 1. Downloads (pip download, cached in target/pinocchio/wheels) the C++ part of the `pin`
 #    wheel, `libpinocchio` (pin 4.x ships its headers and libraries there), the Boost headers it
 #    requires (`cmeel-boost`) and Eigen (`cmeel-eigen`; neither pin wheel ships it), unpacks them.
-# 2. Compiles bench/pinocchio/constraint_dynamics.cpp header-only with g++ -O3 -march=native
+# 2. Compiles scripts/pinocchio/constraint_dynamics.cpp header-only with g++ -O3 -march=native
 #    (several minutes and about 3 GB of memory, once; cached until the source changes).
 # 3. Exports the preset's system and moving state from coopsim (example pinocchio_pair) and
 #    checks that Pinocchio's constraintDynamics gives the same joint accelerations, box
@@ -35,7 +35,7 @@ OUT=target/pinocchio
 WHEELS=$OUT/wheels
 PREFIX=$OUT/prefix-$PIN_VERSION/cmeel.prefix
 BIN=$OUT/build/constraint_dynamics-$PIN_VERSION
-SRC=bench/pinocchio/constraint_dynamics.cpp
+SRC=scripts/pinocchio/constraint_dynamics.cpp
 mkdir -p "$WHEELS" "$OUT/build"
 
 # --- 1. wheels -------------------------------------------------------------------------

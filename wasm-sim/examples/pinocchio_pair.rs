@@ -9,7 +9,7 @@
 //! The moving state is the one `count_evaluations` and the `closed_loop_evaluation`
 //! benchmark use: 100 RK4 steps of the preset from its start.
 //!
-//! `export` writes the system as Pinocchio builds it (`bench/pinocchio/constraint_dynamics.cpp`
+//! `export` writes the system as Pinocchio builds it (`scripts/pinocchio/constraint_dynamics.cpp`
 //! reads it): every arm joint as a revolute joint about its own z axis, with its placement
 //! in the parent joint's frame and its body (mass, centre of mass, inertia about the centre
 //! of mass) in the joint frame, the tool frame in the last joint's frame, the object as a
