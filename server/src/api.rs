@@ -848,6 +848,10 @@ fn event(kind: &str, data: &impl serde::Serialize) -> Event {
     }
 }
 
+/// How often an event stream reads the job's record from the store (a job running on
+/// another instance: its progress there, at least every second, and its end).
+const STORE_POLL: Duration = Duration::from_millis(250);
+
 /// Server-Sent Events: `progress` events (data: Progress JSON) while the job runs, then
 /// one `status` event (data: the Job) when it has ended, however it ended.
 #[utoipa::path(
@@ -877,44 +881,65 @@ async fn job_events(
         Done,
     }
     let shutdown = m.shutdown_signal();
+    let last = first.progress;
     let stream = futures_util::stream::unfold(
-        (Phase::Start(Box::new(first)), rx, shutdown, m),
-        move |(phase, mut rx, mut shutdown, m)| async move {
+        (Phase::Start(Box::new(first)), rx, shutdown, m, last),
+        move |(phase, mut rx, mut shutdown, m, mut last)| async move {
             match phase {
                 Phase::Done => None,
                 Phase::Start(job) => {
-                    if job.status.is_terminal() || rx.is_none() {
+                    if job.status.is_terminal() {
                         let ev = event("status", &*job);
-                        return Some((Ok(ev), (Phase::Done, rx, shutdown, m)));
+                        return Some((Ok(ev), (Phase::Done, rx, shutdown, m, last)));
                     }
                     let ev = event("progress", &job.progress);
-                    Some((Ok(ev), (Phase::Follow, rx, shutdown, m)))
+                    Some((Ok(ev), (Phase::Follow, rx, shutdown, m, last)))
                 }
-                Phase::Follow => {
-                    let r = rx.as_mut()?;
+                Phase::Follow => loop {
+                    // The job's live state when it runs here (or was submitted here);
+                    // the store, written by the instance running it, in any case.
+                    let watched = async {
+                        match rx.as_mut() {
+                            Some(r) => r.changed().await.is_ok(),
+                            None => std::future::pending().await,
+                        }
+                    };
                     tokio::select! {
-                        changed = r.changed() => {
-                            let state = changed.is_ok().then(|| r.borrow_and_update().clone());
-                            match state {
-                                Some(st) => match st.end {
-                                    Some(rec) => {
-                                        let job = job_view(&m, (*rec).clone());
-                                        Some((Ok(event("status", &job)), (Phase::Done, None, shutdown, m)))
-                                    }
-                                    None => Some((Ok(event("progress", &st.progress)), (Phase::Follow, rx, shutdown, m))),
-                                },
-                                None => {
-                                    // Dropped without an end: the job was deleted (or the
-                                    // server stops). Its final status if it still exists.
-                                    let rec = m.with_store(move |store| store.get(id)).await.ok()??;
-                                    let job = job_view(&m, rec);
-                                    Some((Ok(event("status", &job)), (Phase::Done, None, shutdown, m)))
-                                }
+                        open = watched => {
+                            if !open {
+                                rx = None; // dropped without an end: read the store
+                                continue;
+                            }
+                            let Some(st) = rx.as_mut().map(|r| r.borrow_and_update().clone()) else {
+                                continue;
+                            };
+                            if let Some(rec) = st.end {
+                                let job = job_view(&m, (*rec).clone());
+                                return Some((Ok(event("status", &job)), (Phase::Done, None, shutdown, m, last)));
+                            }
+                            last = st.progress;
+                            return Some((Ok(event("progress", &st.progress)), (Phase::Follow, rx, shutdown, m, last)));
+                        }
+                        _ = tokio::time::sleep(STORE_POLL) => {
+                            if rx.is_none() {
+                                rx = m.follow(id);
+                            }
+                            let rec = m.with_store(move |store| store.get(id)).await.ok()?;
+                            let Some(rec) = rec else {
+                                return None; // deleted
+                            };
+                            if rec.status.is_terminal() {
+                                let job = job_view(&m, rec);
+                                return Some((Ok(event("status", &job)), (Phase::Done, None, shutdown, m, last)));
+                            }
+                            if m.live_progress(id).is_none() && rec.progress != last {
+                                last = rec.progress;
+                                return Some((Ok(event("progress", &rec.progress)), (Phase::Follow, rx, shutdown, m, last)));
                             }
                         }
-                        _ = shutdown.changed() => None,
+                        _ = shutdown.changed() => return None,
                     }
-                }
+                },
             }
         },
     );
@@ -1021,13 +1046,21 @@ fn schema_response(schema: serde_json::Value) -> Response {
 /// Liveness and readiness: 200 when the store answers, 503 otherwise.
 #[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, description = "Healthy", body = Object), (status = 503, description = "Unhealthy or shutting down", body = Problem, content_type = "application/problem+json")))]
 async fn healthz(State(s): State<AppState>) -> ApiResult<Json<serde_json::Value>> {
-    s.manager.with_store(|store| store.counts()).await?;
+    let (counts, database) = s
+        .manager
+        .with_store(|store| Ok((store.counts()?, store.describe()?)))
+        .await?;
     if s.manager.is_shutting_down() {
         return Err(ApiError::unavailable("the server is shutting down"));
     }
-    Ok(Json(
-        serde_json::json!({"status": "ok", "queued": s.manager.queue_len(), "workers": s.manager.limits.workers}),
-    ))
+    Ok(Json(serde_json::json!({
+        "status": "ok",
+        "queued": crate::store::queued(&counts),
+        "workers": s.manager.limits.workers,
+        "instance": s.manager.instance,
+        "leases_held": s.manager.leases_held(),
+        "database": database,
+    })))
 }
 
 /// Prometheus metrics: jobs by status, simulated seconds, steps and steps per second.
@@ -1036,8 +1069,14 @@ async fn healthz(State(s): State<AppState>) -> ApiResult<Json<serde_json::Value>
     (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
 ))]
 async fn metrics(State(s): State<AppState>) -> ApiResult<Response> {
-    let counts = s.manager.with_store(|store| store.counts()).await?;
-    let text = s.manager.metrics.render(&counts, s.manager.queue_len());
+    let (counts, cluster) = s
+        .manager
+        .with_store(|store| Ok((store.counts()?, store.cluster(crate::time::now_ms())?)))
+        .await?;
+    let text = s
+        .manager
+        .metrics
+        .render(&counts, &cluster, s.manager.leases_held());
     Ok(([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], text).into_response())
 }
 

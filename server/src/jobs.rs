@@ -1,21 +1,33 @@
-//! The job manager: a FIFO queue of persisted jobs, a dispatcher, and simulations on
-//! a fixed pool of simulation threads ([`crate::pool`]; a semaphore with one permit per
-//! worker; the async executor never runs a simulation, a store call or a parse of a
-//! stored result). Runs of a sweep take one permit each, so they spread over all workers.
+//! The job manager: claims work items from the store (the only coordination point
+//! between instances), runs them on a fixed pool of simulation threads ([`crate::pool`];
+//! a semaphore with one permit per worker; the async executor never runs a simulation,
+//! a store call or a parse of a stored result), keeps their leases alive, and carries
+//! cancel requests and progress through the store.
 //!
-//! Life of a job: submitted (`queued`, persisted first), started (`running`, attempt
-//! counted), finished (`succeeded | failed | cancelled`, with the result in the same
-//! write). Any failure after acceptance (the job cannot start, its result cannot be
-//! stored, the runner panics) ends it `failed` with the reason, and every event stream
-//! following it receives that final status. A shutdown puts running jobs back to
-//! `queued`; a crash leaves them `running`, and the next start re-queues them
-//! ([`JobStore::recover`]): at-least-once execution, at most `max_attempts` starts.
+//! Life of a job: submitted (`queued`, persisted with its work items first: one for a
+//! single run, one per run of a sweep), started (`running`: an instance leased an item
+//! and the attempt was counted), finished (`succeeded | failed | cancelled`, with the
+//! result in the same write). Any failure after acceptance (the job cannot start, its
+//! result cannot be stored, the runner panics) ends it `failed` with the reason, and
+//! every event stream following it receives that final status.
 //!
-//! A sweep resolves to its runs on a simulation thread (phase `resolving`), compiles
-//! each run once, right before it runs, keeps only the row each run contributes (the
-//! run's full result is dropped on the simulation thread) and writes every row to the
-//! store as it finishes ([`JobStore::put_sweep_row`]); a re-run after a crash or a
-//! shutdown reads those rows back and runs only the missing runs.
+//! The dispatcher holds a free worker, then claims the oldest claimable item (queued, or
+//! leased by an instance whose lease expired: a takeover); with nothing to claim it
+//! sleeps until work is submitted here, another instance's `NOTIFY` arrives
+//! ([`JobStore::wakeups`]), or half a lease has passed (to take over expired leases): no
+//! busy polling. A heartbeat renews this instance's leases, records the progress of the
+//! jobs it runs, and brings back cancel requests made through any instance.
+//!
+//! A shutdown gives its items back (`queued` again); a crash leaves them leased until
+//! the lease expires (PostgreSQL: another instance takes them over) or the next start
+//! ([`JobStore::recover`], SQLite): at-least-once execution, at most `max_attempts`
+//! starts of an item.
+//!
+//! Each run of a sweep is an item of its own: the sweep resolves to its runs once per
+//! instance (phase `resolving`), compiles each run right before it runs, keeps only the
+//! row each run contributes and writes it to the store as it finishes
+//! ([`JobStore::put_sweep_row`], once per run); the instance that stores the last row
+//! assembles the table from the stored rows and ends the job.
 
 mod class;
 
@@ -23,18 +35,21 @@ pub use class::ClassSpec;
 
 use crate::metrics::Metrics;
 use crate::pool::SimPool;
-use crate::store::{JobRecord, JobStore, NewJob, Outcome, Started, StoreError};
+use crate::store::{
+    Claimed, JobRecord, JobStore, NewJob, Outcome, RowStored, Started, StoreError, queued,
+};
 use crate::time::now_ms;
 use coopsim_api::{
     JobError, JobKind, JobPhase, JobStatus, Progress, Scenario, SimResult, SweepBase, SweepResult,
     SweepRow, SweepRunSummary, SweepSpec,
 };
+use coopsim_sim::sweep::SweepPlan;
 use coopsim_sim::{Simulation, sweep};
 use futures_util::FutureExt;
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeSet, HashMap, VecDeque};
+use std::collections::{HashMap, HashSet};
 use std::panic::AssertUnwindSafe;
-use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore, watch};
@@ -44,7 +59,7 @@ use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore, watch};
 pub struct Limits {
     /// Simulations running at once.
     pub workers: usize,
-    /// Jobs waiting in the queue before submissions get 429.
+    /// Jobs waiting in the (shared) queue before submissions get 429.
     pub queue_limit: usize,
     /// Integration steps of one job (all runs of a sweep together).
     pub max_job_steps: u64,
@@ -56,9 +71,12 @@ pub struct Limits {
     /// JSON per sample; a sweep's runs are held in memory one per worker): checked at
     /// submission and again by the worker.
     pub max_run_samples: u64,
-    /// Starts of one job: a job whose every attempt was cut short (crash, shutdown)
-    /// ends `failed` ("gave up after N attempts") instead of starting once more.
+    /// Starts of one work item: a job whose every attempt was cut short (crash,
+    /// shutdown) ends `failed` ("gave up after N attempts") instead of starting once more.
     pub max_attempts: u32,
+    /// How long a lease lives without a heartbeat [ms]: an instance that died loses its
+    /// work to the others after at most this long.
+    pub lease_ms: u64,
 }
 
 impl Default for Limits {
@@ -71,7 +89,19 @@ impl Default for Limits {
             max_stored_jobs: 10_000,
             max_run_samples: 100_000,
             max_attempts: 3,
+            lease_ms: 10_000,
         }
+    }
+}
+
+impl Limits {
+    fn lease(&self) -> i64 {
+        i64::try_from(self.lease_ms.max(100)).unwrap_or(i64::MAX)
+    }
+    /// The heartbeat period: a quarter lease, at most 250 ms (a cancel made through
+    /// another instance reaches the worker within it).
+    fn heartbeat(&self) -> Duration {
+        Duration::from_millis((self.lease_ms / 4).clamp(10, 250))
     }
 }
 
@@ -97,7 +127,7 @@ pub struct Submission {
 const CANCEL_NONE: u8 = 0;
 const CANCEL_USER: u8 = 1;
 const CANCEL_SHUTDOWN: u8 = 2;
-/// A sweep stops its runs because one of them could not be recorded.
+/// A sweep stops its runs here because one of them could not be recorded.
 const CANCEL_FAILED: u8 = 3;
 
 /// What an event stream sees of a job that has not ended: its progress, and once it has
@@ -109,12 +139,27 @@ pub struct LiveState {
     pub end: Option<Arc<JobRecord>>,
 }
 
-/// In-memory state of a job that has not ended: its cancel flag, live progress, and
-/// its record as last known (the base of the final record when the store fails).
+/// A sweep as this instance knows it: its runs, and the progress of its own runs.
+struct SweepCtx {
+    plan: SweepPlan,
+    all: f64,
+    total: u32,
+    started: Instant,
+    /// Rows stored (by every instance, as last heard from the store), and the simulated
+    /// time of the runs running here.
+    tracker: Mutex<(u32, HashMap<u32, f64>)>,
+}
+
+/// In-memory state of a job that has not ended and that this instance runs or follows
+/// (it was submitted here): its cancel flag, live progress, and its record as last
+/// known (the base of the final record when the store fails).
 pub struct LiveJob {
     cancel: AtomicU8,
     state: watch::Sender<LiveState>,
     record: Mutex<JobRecord>,
+    /// Work items of the job running here now.
+    items: AtomicU32,
+    sweep: tokio::sync::Mutex<Option<Arc<SweepCtx>>>,
 }
 
 impl LiveJob {
@@ -126,16 +171,26 @@ impl LiveJob {
                 end: None,
             }),
             record: Mutex::new(rec),
+            items: AtomicU32::new(0),
+            sweep: tokio::sync::Mutex::new(None),
         })
     }
     fn cancelled(&self) -> bool {
         self.cancel.load(Ordering::Relaxed) != CANCEL_NONE
+    }
+    fn stop(&self, why: u8) {
+        let _ = self
+            .cancel
+            .compare_exchange(CANCEL_NONE, why, Ordering::SeqCst, Ordering::SeqCst);
     }
     fn publish(&self, progress: Progress) {
         self.state.send_modify(|s| s.progress = progress);
     }
     fn progress(&self) -> Progress {
         self.state.borrow().progress
+    }
+    fn running_here(&self) -> bool {
+        self.items.load(Ordering::SeqCst) > 0
     }
 }
 
@@ -165,13 +220,17 @@ pub struct Manager {
     pub store: Arc<dyn JobStore>,
     pub limits: Limits,
     pub metrics: Arc<Metrics>,
-    queue: Mutex<VecDeque<u64>>,
-    queue_notify: Notify,
+    /// This instance's name on the leases it holds (host, process id, start time).
+    pub instance: String,
+    /// Wakes the dispatcher: work submitted here, or queued elsewhere (NOTIFY).
+    wake: Arc<Notify>,
     permits: Arc<Semaphore>,
     /// Submissions being validated at once (each compiles its scenario or sweep base).
     resolve_permits: Arc<Semaphore>,
     pool: SimPool,
     live: Mutex<HashMap<u64, Arc<LiveJob>>>,
+    /// Work items leased by this instance.
+    held: Mutex<HashSet<(u64, u32)>>,
     shutting_down: AtomicBool,
     shutdown_tx: watch::Sender<bool>,
     active_tasks: AtomicU64,
@@ -205,34 +264,51 @@ type Finish<T> = Box<dyn FnOnce(SimResult) -> Result<T, String> + Send>;
 
 const PUBLISH_EVERY: Duration = Duration::from_millis(50);
 
+/// A name for this instance: host, process id and start time (unique per start).
+fn instance_name() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "host".into());
+    format!("{host}-{}-{}", std::process::id(), now_ms())
+}
+
 impl Manager {
-    /// Opens the manager over `store`: re-queues jobs interrupted by a crash and starts
-    /// the dispatcher (call from inside a tokio runtime).
+    /// Opens the manager over `store` (SQLite: re-queues the work a crash interrupted)
+    /// and starts the dispatcher and the heartbeat (call from inside a tokio runtime).
     pub fn start(store: Arc<dyn JobStore>, limits: Limits) -> Result<Arc<Manager>, StoreError> {
         let queued = store.recover()?;
-        let mut live = HashMap::new();
-        for &id in &queued {
-            if let Some(rec) = store.get(id)? {
-                live.insert(id, LiveJob::new(rec));
-            }
-        }
         let workers = limits.workers.max(1);
         let m = Arc::new(Manager {
-            store,
+            store: store.clone(),
             metrics: Arc::new(Metrics::new(workers)),
             limits,
-            queue: Mutex::new(queued.into()),
-            queue_notify: Notify::new(),
+            instance: instance_name(),
+            wake: Arc::new(Notify::new()),
             permits: Arc::new(Semaphore::new(workers)),
             resolve_permits: Arc::new(Semaphore::new(workers)),
             pool: SimPool::new(workers),
-            live: Mutex::new(live),
+            live: Mutex::new(HashMap::new()),
+            held: Mutex::new(HashSet::new()),
             shutting_down: AtomicBool::new(false),
             shutdown_tx: watch::Sender::new(false),
             active_tasks: AtomicU64::new(0),
             idle: Notify::new(),
         });
+        tracing::info!(instance = %m.instance, queued, "job manager started");
+        if let Some(remote) = store.wakeups() {
+            let (wake, mut shutdown) = (m.wake.clone(), m.shutdown_tx.subscribe());
+            tokio::spawn(async move {
+                loop {
+                    tokio::select! {
+                        _ = remote.notified() => wake.notify_one(),
+                        _ = shutdown.changed() => return,
+                    }
+                }
+            });
+        }
+        m.wake.notify_one();
         tokio::spawn(m.clone().dispatch());
+        tokio::spawn(m.clone().heartbeat());
         Ok(m)
     }
 
@@ -268,9 +344,9 @@ impl Manager {
         lock(&self.live).get(&id).cloned()
     }
 
-    /// Jobs waiting to start.
-    pub fn queue_len(&self) -> usize {
-        lock(&self.queue).len()
+    /// Work items this instance holds leases on.
+    pub fn leases_held(&self) -> usize {
+        lock(&self.held).len()
     }
 
     /// A receiver that turns true when the server shuts down.
@@ -282,26 +358,24 @@ impl Manager {
         self.shutting_down.load(Ordering::SeqCst)
     }
 
-    /// Follows a job that has not ended: its progress, then its final record.
+    /// Follows a job that has not ended and that this instance runs or was submitted
+    /// to: its progress, then its final record.
     pub fn follow(&self, id: u64) -> Option<watch::Receiver<LiveState>> {
         self.live_job(id).map(|l| l.state.subscribe())
     }
 
-    /// Live progress of a job that has not ended.
+    /// Live progress of a job running on this instance (others: the store's record,
+    /// written by the heartbeat of the instance running it).
     pub fn live_progress(&self, id: u64) -> Option<Progress> {
-        self.live_job(id).map(|l| l.progress())
+        self.live_job(id)
+            .filter(|l| l.running_here())
+            .map(|l| l.progress())
     }
 
     /// Validates, persists and queues a job.
     pub async fn submit(self: &Arc<Self>, sub: Submission) -> Result<JobRecord, SubmitError> {
         if self.is_shutting_down() {
             return Err(SubmitError::ShuttingDown);
-        }
-        let queued = self.queue_len();
-        if queued >= self.limits.queue_limit {
-            return Err(SubmitError::QueueFull {
-                retry_after_s: self.retry_after(queued),
-            });
         }
         let job = NewJob {
             kind: match sub.spec {
@@ -316,23 +390,31 @@ impl Manager {
             progress: sub.progress,
         };
         let keep = self.limits.max_stored_jobs;
+        let limit = self.limits.queue_limit as u64;
         let rec = self
             .with_store(move |store| {
+                // The limit counts the shared queue, whichever instance queued its jobs.
+                let waiting = queued(&store.counts()?);
+                if waiting >= limit {
+                    return Ok(Err(waiting));
+                }
                 let rec = store.insert(&job, now_ms())?;
                 store.prune(keep)?;
-                Ok(rec)
+                Ok(Ok(rec))
             })
             .await
-            .map_err(SubmitError::Store)?;
+            .map_err(SubmitError::Store)?
+            .map_err(|waiting| SubmitError::QueueFull {
+                retry_after_s: self.retry_after(waiting),
+            })?;
         lock(&self.live).insert(rec.id, LiveJob::new(rec.clone()));
-        lock(&self.queue).push_back(rec.id);
-        self.queue_notify.notify_waiters();
+        self.wake.notify_one();
         tracing::info!(job = rec.id, kind = ?rec.kind, "job queued");
         Ok(rec)
     }
 
     /// Seconds until a queue slot is likely free: the queue's work at the mean job time.
-    fn retry_after(&self, queued: usize) -> u64 {
+    fn retry_after(&self, queued: u64) -> u64 {
         let done = self.metrics.jobs_finished.get().max(1);
         let busy_s = self.metrics.busy_seconds.get();
         let mean = (busy_s / done as f64).max(0.1);
@@ -340,14 +422,16 @@ impl Manager {
         (est.ceil() as u64).clamp(1, 3600)
     }
 
-    /// Cancels a job: a queued one at once, a running one within one observer period
-    /// (32 steps, well under 100 ms).
+    /// Cancels a job: a queued one at once; a running one here within one observer
+    /// period (32 steps, well under 100 ms), on another instance at its next heartbeat
+    /// (250 ms).
     pub async fn cancel(self: &Arc<Self>, id: u64) -> Result<JobRecord, ControlError> {
         let rec = self
             .with_store(move |store| store.get(id))
             .await
             .map_err(ControlError::Store)?
             .ok_or(ControlError::NotFound)?;
+        let mut running = rec.status == JobStatus::Running;
         match rec.status {
             JobStatus::Queued => {
                 let ok = self
@@ -355,7 +439,6 @@ impl Manager {
                     .await
                     .map_err(ControlError::Store)?;
                 if ok {
-                    lock(&self.queue).retain(|&j| j != id);
                     let end = self
                         .with_store(move |store| store.get(id))
                         .await
@@ -367,17 +450,26 @@ impl Manager {
                             lock(&self.live).remove(&id);
                         }
                     }
-                } else if let Some(l) = self.live_job(id) {
-                    // It started meanwhile: cancel the run.
-                    l.cancel.store(CANCEL_USER, Ordering::SeqCst);
+                } else {
+                    running = true; // it started meanwhile
                 }
             }
-            JobStatus::Running => {
-                if let Some(l) = self.live_job(id) {
-                    l.cancel.store(CANCEL_USER, Ordering::SeqCst);
-                }
-            }
+            JobStatus::Running => {}
             s => return Err(ControlError::Finished(s)),
+        }
+        if running {
+            let local = self.live_job(id).filter(|l| l.running_here());
+            if let Some(l) = &local {
+                l.stop(CANCEL_USER);
+            }
+            // Every instance running it hears of it at its next heartbeat.
+            let asked = self.with_store(move |store| store.request_cancel(id)).await;
+            if let Err(e) = asked {
+                if local.is_none() {
+                    return Err(ControlError::Store(e));
+                }
+                tracing::warn!(job = id, error = %e, "cancel request not stored; stopped here");
+            }
         }
         self.with_store(move |store| store.get(id))
             .await
@@ -385,21 +477,15 @@ impl Manager {
             .ok_or(ControlError::NotFound)
     }
 
-    /// Deletes a job and its result (cancelling it first if it has not ended).
+    /// Deletes a job and its result (stopping it first if it runs).
     pub async fn delete(self: &Arc<Self>, id: u64) -> Result<(), ControlError> {
         if let Some(l) = self.live_job(id) {
-            l.cancel.store(CANCEL_USER, Ordering::SeqCst);
-        }
-        let was_queued = {
-            let mut q = lock(&self.queue);
-            let before = q.len();
-            q.retain(|&j| j != id);
-            q.len() < before
-        };
-        if was_queued {
-            // It will never start, so nothing else drops its live entry (and with it the
-            // event streams that follow it).
-            lock(&self.live).remove(&id);
+            l.stop(CANCEL_USER);
+            if !l.running_here() {
+                // Nothing here will end it, so drop its live entry (and with it the
+                // event streams that follow it).
+                lock(&self.live).remove(&id);
+            }
         }
         let found = self
             .with_store(move |store| store.delete(id))
@@ -412,29 +498,14 @@ impl Manager {
         }
     }
 
-    /// Waits until a job is queued; false on shutdown.
-    async fn wait_for_work(&self) -> bool {
-        let mut shutdown = self.shutdown_tx.subscribe();
-        loop {
-            if *shutdown.borrow() {
-                return false;
-            }
-            let notified = self.queue_notify.notified();
-            if !lock(&self.queue).is_empty() {
-                return true;
-            }
-            tokio::select! {
-                _ = notified => {}
-                _ = shutdown.changed() => {}
-            }
-        }
-    }
-
-    /// Waits for work first and only then for a worker: a dispatcher holding an idle
-    /// permit would starve the further runs of a sweep (deadlock with one worker).
+    /// Holds a free worker, then claims an item; sleeps when there is none until work
+    /// is queued (here or, through the store's wake-ups, elsewhere) or half a lease has
+    /// passed (expired leases of dead instances are taken over then).
     async fn dispatch(self: Arc<Self>) {
         let mut shutdown = self.shutdown_tx.subscribe();
-        while self.wait_for_work().await {
+        let lease = self.limits.lease();
+        let idle_wait = Duration::from_millis((lease / 2).max(50) as u64);
+        loop {
             let permit = tokio::select! {
                 p = self.permits.clone().acquire_owned() => match p {
                     Ok(p) => p,
@@ -442,17 +513,105 @@ impl Manager {
                 },
                 _ = shutdown.changed() => return,
             };
-            let Some(id) = lock(&self.queue).pop_front() else {
-                continue; // cancelled meanwhile: the permit goes back
-            };
-            self.active_tasks.fetch_add(1, Ordering::SeqCst);
-            let m = self.clone();
-            tokio::spawn(async move {
-                m.clone().run_job(id, permit).await;
-                if m.active_tasks.fetch_sub(1, Ordering::SeqCst) == 1 {
-                    m.idle.notify_waiters();
+            if self.is_shutting_down() {
+                return;
+            }
+            let owner = self.instance.clone();
+            let claimed = self
+                .with_store(move |store| store.claim(&owner, now_ms(), lease))
+                .await;
+            let wait = match claimed {
+                Ok(Some(item)) => {
+                    self.active_tasks.fetch_add(1, Ordering::SeqCst);
+                    lock(&self.held).insert((item.job, item.index));
+                    let m = self.clone();
+                    tokio::spawn(async move {
+                        m.clone().run_item(item, permit).await;
+                        lock(&m.held).remove(&(item.job, item.index));
+                        if m.active_tasks.fetch_sub(1, Ordering::SeqCst) == 1 {
+                            m.idle.notify_waiters();
+                        }
+                    });
+                    continue;
                 }
-            });
+                Ok(None) => idle_wait,
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot claim work; retrying in a second");
+                    Duration::from_secs(1)
+                }
+            };
+            drop(permit);
+            tokio::select! {
+                _ = self.wake.notified() => {}
+                _ = tokio::time::sleep(wait) => {}
+                _ = shutdown.changed() => return,
+            }
+        }
+    }
+
+    /// Every [`Limits::heartbeat`]: renews this instance's leases, records the progress
+    /// of the jobs running here, stops the ones cancelled (or deleted, or ended) through
+    /// another instance, and ends the live entries of jobs that ended elsewhere.
+    async fn heartbeat(self: Arc<Self>) {
+        let mut shutdown = self.shutdown_tx.subscribe();
+        let period = self.limits.heartbeat();
+        let lease = self.limits.lease();
+        loop {
+            tokio::select! {
+                _ = tokio::time::sleep(period) => {}
+                _ = shutdown.changed() => return,
+            }
+            let lives: Vec<(u64, Arc<LiveJob>)> = lock(&self.live)
+                .iter()
+                .map(|(id, l)| (*id, l.clone()))
+                .collect();
+            if lives.is_empty() && self.leases_held() == 0 {
+                continue;
+            }
+            let progress: Vec<(u64, Progress)> = lives
+                .iter()
+                .filter(|(_, l)| l.running_here())
+                .map(|(id, l)| (*id, l.progress()))
+                .collect();
+            let follow: Vec<u64> = lives.iter().map(|(id, _)| *id).collect();
+            let owner = self.instance.clone();
+            let beat = self
+                .with_store(move |store| {
+                    let states = store.heartbeat(&owner, now_ms(), lease, &progress, &follow)?;
+                    // The final records of jobs that ended elsewhere.
+                    let mut ended = Vec::new();
+                    for st in &states {
+                        if st.status.is_some_and(|s| s.is_terminal())
+                            && let Some(rec) = store.get(st.id)?
+                        {
+                            ended.push(rec);
+                        }
+                    }
+                    Ok((states, ended))
+                })
+                .await;
+            let (states, ended) = match beat {
+                Ok(b) => b,
+                Err(e) => {
+                    tracing::warn!(error = %e, "heartbeat failed; the leases expire unless the next one succeeds");
+                    continue;
+                }
+            };
+            for st in states {
+                let Some(live) = lives.iter().find(|(id, _)| *id == st.id).map(|(_, l)| l) else {
+                    continue;
+                };
+                let gone_or_ended = st.status.is_none_or(|s| s.is_terminal());
+                if live.running_here() {
+                    if st.cancel_requested || gone_or_ended {
+                        live.stop(CANCEL_USER);
+                    }
+                } else if st.status.is_none() {
+                    lock(&self.live).remove(&st.id);
+                } else if let Some(rec) = ended.iter().find(|r| r.id == st.id) {
+                    self.end_job(rec.clone());
+                }
+            }
         }
     }
 
@@ -486,7 +645,7 @@ impl Manager {
             }
             other => {
                 if let Err(e) = other {
-                    tracing::error!(job = id, error = %e, "cannot record the failure; the job runs again at the next start");
+                    tracing::error!(job = id, error = %e, "cannot record the failure; the job runs again later");
                 }
                 let Some(live) = self.live_job(id) else {
                     return;
@@ -502,20 +661,40 @@ impl Manager {
         self.end_job(rec);
     }
 
-    /// Runs a job to its end; whatever fails on the way (even a panic in this code)
-    /// ends it `failed` with the reason.
-    async fn run_job(self: Arc<Self>, id: u64, permit: OwnedSemaphorePermit) {
-        let run = AssertUnwindSafe(self.clone().run_job_inner(id, permit)).catch_unwind();
+    /// Runs one work item to its end; whatever fails on the way (even a panic in this
+    /// code) ends the job `failed` with the reason.
+    async fn run_item(self: Arc<Self>, item: Claimed, permit: OwnedSemaphorePermit) {
+        let run = AssertUnwindSafe(self.clone().run_item_inner(item, permit)).catch_unwind();
         if let Err(p) = run.await {
             let why = format!("the job runner failed: {}", panic_message(p));
-            self.fail_job(id, internal(why)).await;
+            self.fail_job(item.job, internal(why)).await;
         }
     }
 
-    async fn run_job_inner(self: Arc<Self>, id: u64, permit: OwnedSemaphorePermit) {
+    /// Gives an item back to the store (a shutdown interrupted it).
+    async fn release(&self, item: Claimed) {
+        let owner = self.instance.clone();
+        if let Err(e) = self
+            .with_store(move |store| store.release(&item, &owner))
+            .await
+        {
+            tracing::error!(job = item.job, error = %e, "cannot give the work back; it is taken over when its lease expires");
+        }
+    }
+
+    async fn run_item_inner(self: Arc<Self>, item: Claimed, permit: OwnedSemaphorePermit) {
+        let id = item.job;
+        if item.took_over {
+            self.metrics.takeovers.inc();
+            tracing::warn!(
+                job = id,
+                run = item.index,
+                "lease taken over from an instance that stopped renewing it"
+            );
+        }
         let max_attempts = self.limits.max_attempts;
         let rec = match self
-            .with_store(move |store| store.start(id, now_ms(), max_attempts))
+            .with_store(move |store| store.start(&item, now_ms(), max_attempts))
             .await
         {
             Ok(Started::Running(rec)) => rec,
@@ -524,48 +703,91 @@ impl Manager {
                 self.end_job(rec);
                 return;
             }
-            Ok(Started::NotQueued) => {
-                // Cancelled or deleted while queued.
-                lock(&self.live).remove(&id);
-                return;
-            }
+            Ok(Started::NotQueued) => return, // cancelled or deleted meanwhile
             Err(e) => {
                 self.fail_job(id, internal(format!("the job could not start: {e}")))
                     .await;
+                self.release(item).await;
                 return;
             }
         };
-        let live = match self.live_job(id) {
-            Some(l) => l,
-            None => {
-                let l = LiveJob::new(rec.clone());
-                lock(&self.live).insert(id, l.clone());
-                l
-            }
+        let live = {
+            let mut map = lock(&self.live);
+            map.entry(id)
+                .or_insert_with(|| LiveJob::new(rec.clone()))
+                .clone()
         };
+        live.items.fetch_add(1, Ordering::SeqCst);
         *lock(&live.record) = rec.clone();
-        tracing::info!(job = id, attempt = rec.attempts, "job started");
-        let started = Instant::now();
-        let (outcome, progress) = match serde_json::from_str::<JobSpec>(&rec.spec) {
-            Ok(JobSpec::Run { scenario }) => self.run_single(*scenario, &live, permit).await,
-            Ok(JobSpec::Sweep { sweep }) => self.run_sweep(id, sweep, &live, permit).await,
-            Ok(JobSpec::Class { class }) => self.run_class(id, class, &live, permit).await,
-            Err(e) => (
-                Outcome::Failed {
+        if rec.status == JobStatus::Running && live.cancel.load(Ordering::SeqCst) == CANCEL_SHUTDOWN
+        {
+            live.items.fetch_sub(1, Ordering::SeqCst);
+            self.release(item).await;
+            return;
+        }
+        tracing::debug!(
+            job = id,
+            run = item.index,
+            attempt = item.attempts,
+            "work item started"
+        );
+        match serde_json::from_str::<JobSpec>(&rec.spec) {
+            Ok(JobSpec::Run { scenario }) => {
+                tracing::info!(job = id, attempt = rec.attempts, "job started");
+                let started = Instant::now();
+                let (outcome, progress) = self.run_single(*scenario, &live, permit).await;
+                live.items.fetch_sub(1, Ordering::SeqCst);
+                self.end_item(item, rec, &live, outcome, progress, started)
+                    .await;
+            }
+            Ok(JobSpec::Sweep { sweep }) => {
+                self.run_sweep_item(item, rec, sweep, &live, permit).await;
+                live.items.fetch_sub(1, Ordering::SeqCst);
+            }
+            Ok(JobSpec::Class { class }) => {
+                // One work item: its students spread over this instance's workers.
+                tracing::info!(job = id, attempt = rec.attempts, "class job started");
+                let started = Instant::now();
+                let (outcome, progress) = self.run_class(id, class, &live, permit).await;
+                live.items.fetch_sub(1, Ordering::SeqCst);
+                self.end_item(item, rec, &live, outcome, progress, started)
+                    .await;
+            }
+            Err(e) => {
+                live.items.fetch_sub(1, Ordering::SeqCst);
+                let progress = rec.progress;
+                let outcome = Outcome::Failed {
                     error: internal(format!("stored job spec unreadable: {e}")),
-                },
-                rec.progress,
-            ),
-        };
-        let wall = started.elapsed();
+                };
+                self.end_item(item, rec, &live, outcome, progress, Instant::now())
+                    .await;
+            }
+        }
+    }
+
+    /// Records how a job ended (single runs, a cancelled or failed sweep, the sweep's
+    /// last row): gives the item back on a shutdown, else writes the outcome.
+    async fn end_item(
+        &self,
+        item: Claimed,
+        rec: JobRecord,
+        live: &Arc<LiveJob>,
+        outcome: Outcome,
+        progress: Progress,
+        started: Instant,
+    ) {
+        let id = item.job;
         let flag = live.cancel.load(Ordering::SeqCst);
         if flag == CANCEL_SHUTDOWN {
             tracing::info!(job = id, "job interrupted by shutdown: re-queued");
-            if let Err(e) = self.with_store(move |store| store.requeue(id)).await {
-                tracing::error!(job = id, error = %e, "cannot re-queue; it is re-queued at the next start");
+            self.release(item).await;
+            if !live.running_here() {
+                lock(&self.live).remove(&id);
             }
-            lock(&self.live).remove(&id);
             return;
+        }
+        if flag == CANCEL_FAILED && !matches!(outcome, Outcome::Failed { .. }) {
+            return; // the run that could not be stored has ended the job
         }
         let outcome = if flag == CANCEL_USER {
             Outcome::Cancelled
@@ -577,19 +799,19 @@ impl Manager {
             Outcome::Failed { error } => Some(error.clone()),
             _ => None,
         };
-        tracing::info!(
-            job = id,
-            status = status.as_str(),
-            wall_s = wall.as_secs_f64(),
-            "job finished"
-        );
-        self.metrics.jobs_finished.inc();
         let end_ms = now_ms();
         let written = self
             .with_store(move |store| store.finish(id, outcome, &progress, end_ms))
             .await;
         match written {
             Ok(true) => {
+                tracing::info!(
+                    job = id,
+                    status = status.as_str(),
+                    wall_s = started.elapsed().as_secs_f64(),
+                    "job finished"
+                );
+                self.metrics.jobs_finished.inc();
                 let mut end = rec;
                 end.status = status;
                 end.error = error;
@@ -598,7 +820,17 @@ impl Manager {
                 self.end_job(end);
             }
             Ok(false) => {
-                lock(&self.live).remove(&id); // deleted meanwhile
+                // Deleted, or ended by another instance (its heartbeat ends the streams).
+                if !live.running_here()
+                    && self
+                        .with_store(move |store| store.get(id))
+                        .await
+                        .ok()
+                        .flatten()
+                        .is_none()
+                {
+                    lock(&self.live).remove(&id);
+                }
             }
             Err(e) => {
                 let what = if status == JobStatus::Succeeded {
@@ -609,6 +841,262 @@ impl Manager {
                 self.fail_job(id, internal(format!("{what}: {e}"))).await;
             }
         }
+    }
+
+    /// The sweep's runs as this instance knows them: resolved once (on a simulation
+    /// thread, phase `resolving`), with the number of rows already stored.
+    async fn sweep_ctx(
+        &self,
+        id: u64,
+        spec: SweepSpec,
+        live: &Arc<LiveJob>,
+    ) -> Result<Arc<SweepCtx>, JobError> {
+        let mut slot = live.sweep.lock().await;
+        if let Some(ctx) = &*slot {
+            return Ok(ctx.clone());
+        }
+        live.publish(Progress {
+            phase: JobPhase::Resolving,
+            ..live.progress()
+        });
+        let max_runs = self.limits.max_sweep_runs;
+        let planned = self
+            .pool
+            .run(move || {
+                std::panic::catch_unwind(|| {
+                    sweep::plan_sweep(&spec, max_runs, sweep::Check::Stored).map(|plan| {
+                        let durations = plan.durations();
+                        (plan, durations)
+                    })
+                })
+            })
+            .await;
+        let (plan, durations) = match planned {
+            Ok(Ok(Ok(p))) => p,
+            Ok(Ok(Err(e))) => {
+                return Err(JobError {
+                    code: "simulation_error".into(),
+                    message: format!("the sweep no longer resolves: {e}"),
+                });
+            }
+            Ok(Err(p)) => {
+                return Err(internal(format!(
+                    "sweep resolution panicked: {}",
+                    panic_message(p)
+                )));
+            }
+            Err(e) => return Err(internal(format!("sweep resolution failed: {e}"))),
+        };
+        let stored = self
+            .with_store(move |s| s.sweep_rows(id))
+            .await
+            .map_err(|e| internal(format!("cannot read the finished runs: {e}")))?
+            .len() as u32;
+        let total = u32::try_from(plan.len()).unwrap_or(u32::MAX);
+        if stored > 0 {
+            tracing::info!(job = id, done = stored, total, "sweep resumes");
+        }
+        let ctx = Arc::new(SweepCtx {
+            all: durations.iter().sum(),
+            plan,
+            total,
+            started: Instant::now(),
+            tracker: Mutex::new((stored, HashMap::new())),
+        });
+        *slot = Some(ctx.clone());
+        Ok(ctx)
+    }
+
+    /// A sweep's progress: stored rows' simulated time (at the mean run duration) plus
+    /// the current time of the runs running here.
+    fn publish_sweep(ctx: &SweepCtx, live: &LiveJob) {
+        let g = lock(&ctx.tracker);
+        let (done_n, active) = &*g;
+        let mean = if ctx.total > 0 {
+            ctx.all / f64::from(ctx.total)
+        } else {
+            0.0
+        };
+        let t = (f64::from(*done_n) * mean + active.values().sum::<f64>()).min(ctx.all);
+        live.publish(Progress {
+            phase: JobPhase::Running,
+            fraction: if ctx.all > 0.0 {
+                (t / ctx.all).clamp(0.0, 1.0)
+            } else {
+                0.0
+            },
+            simulated_time: t,
+            simulated_duration: ctx.all,
+            runs_done: *done_n,
+            runs_total: ctx.total,
+        });
+    }
+
+    /// One run of a sweep: simulate, store its row; the last row ends the job.
+    async fn run_sweep_item(
+        self: &Arc<Self>,
+        item: Claimed,
+        rec: JobRecord,
+        spec: SweepSpec,
+        live: &Arc<LiveJob>,
+        permit: OwnedSemaphorePermit,
+    ) {
+        let id = item.job;
+        let index = item.index;
+        // The item keeps its worker while the sweep resolves.
+        let ctx = match self.sweep_ctx(id, spec, live).await {
+            Ok(c) => c,
+            Err(error) => {
+                let progress = live.progress();
+                let outcome = Outcome::Failed { error };
+                self.end_item(item, rec, live, outcome, progress, Instant::now())
+                    .await;
+                return;
+            }
+        };
+        Self::publish_sweep(&ctx, live);
+        if live.cancelled() {
+            let progress = live.progress();
+            self.end_item(item, rec, live, Outcome::Cancelled, progress, ctx.started)
+                .await;
+            return;
+        }
+        let on = {
+            let (ctx, live) = (ctx.clone(), live.clone());
+            Arc::new(move |t: f64| {
+                lock(&ctx.tracker).1.insert(index, t);
+                Self::publish_sweep(&ctx, &live);
+            })
+        };
+        let plan_ctx = ctx.clone();
+        let finish: Finish<SweepRunSummary> = Box::new(|r: SimResult| Ok(sweep::summarize(&r)));
+        let out = self
+            .simulate(
+                move || plan_ctx.plan.scenario(index as usize),
+                permit,
+                live.clone(),
+                on,
+                finish,
+            )
+            .await;
+        lock(&ctx.tracker).1.remove(&index);
+        let (status, error, summary) = match out {
+            RunOutcome::Done(s) => (JobStatus::Succeeded, None, Some(s)),
+            RunOutcome::Failed(e) => (
+                JobStatus::Failed,
+                Some(format!("{}: {}", e.code, e.message)),
+                None,
+            ),
+            RunOutcome::Cancelled => {
+                let progress = live.progress();
+                self.end_item(item, rec, live, Outcome::Cancelled, progress, ctx.started)
+                    .await;
+                return;
+            }
+        };
+        let row = SweepRow {
+            index,
+            values: ctx.plan.values(index as usize),
+            status,
+            error,
+            summary,
+        };
+        let stored = match serde_json::to_string(&row) {
+            Ok(text) => {
+                self.with_store(move |s| s.put_sweep_row(id, index, &text))
+                    .await
+            }
+            Err(e) => Err(StoreError(format!("row {index}: {e}"))),
+        };
+        match stored {
+            Ok(RowStored::NotRunning) => {
+                // Cancelled, deleted or ended meanwhile: stop the other runs here.
+                live.stop(CANCEL_USER);
+            }
+            Ok(RowStored::Done { done }) => {
+                {
+                    let mut g = lock(&ctx.tracker);
+                    g.0 = g.0.max(done);
+                }
+                Self::publish_sweep(&ctx, live);
+            }
+            Ok(RowStored::Last) => {
+                let (outcome, progress) = match self.assemble(id, &ctx).await {
+                    Ok(done) => done,
+                    Err(error) => (Outcome::Failed { error }, live.progress()),
+                };
+                live.publish(progress);
+                self.end_item(item, rec, live, outcome, progress, ctx.started)
+                    .await;
+            }
+            Err(e) => {
+                live.stop(CANCEL_FAILED);
+                self.fail_job(
+                    id,
+                    internal(format!("the row of run {index} could not be stored: {e}")),
+                )
+                .await;
+            }
+        }
+    }
+
+    /// Every run has its row in the store: the result is assembled from them (rows of
+    /// every instance and attempt), off the executor.
+    async fn assemble(
+        &self,
+        id: u64,
+        ctx: &Arc<SweepCtx>,
+    ) -> Result<(Outcome, Progress), JobError> {
+        let name = ctx.plan.name.clone();
+        let parameters = ctx.plan.parameters.clone();
+        let total = ctx.total;
+        let started = ctx.started;
+        let assembled = self
+            .with_store(move |store| {
+                let rows = store.sweep_rows(id)?;
+                let rows: Vec<SweepRow> = rows
+                    .iter()
+                    .map(|(i, text)| {
+                        serde_json::from_str(text)
+                            .map_err(|e| StoreError(format!("stored row {i} unreadable: {e}")))
+                    })
+                    .collect::<Result<_, _>>()?;
+                if rows.len() != total as usize {
+                    return Err(StoreError(format!(
+                        "{} of the {total} rows are stored",
+                        rows.len()
+                    )));
+                }
+                let succeeded = rows
+                    .iter()
+                    .filter(|r| r.status == JobStatus::Succeeded)
+                    .count() as u32;
+                let result = SweepResult {
+                    format: coopsim_api::SWEEP_FORMAT.into(),
+                    name,
+                    parameters,
+                    runs: total,
+                    succeeded,
+                    failed: total - succeeded,
+                    aggregates: sweep::aggregates(&rows),
+                    rows,
+                    wall_time_s: started.elapsed().as_secs_f64(),
+                };
+                serde_json::to_string(&result).map_err(|e| StoreError(e.to_string()))
+            })
+            .await;
+        let result = assembled.map_err(|e| internal(format!("cannot assemble the sweep: {e}")))?;
+        Ok((
+            Outcome::Succeeded { result },
+            Progress {
+                phase: JobPhase::Done,
+                fraction: 1.0,
+                simulated_time: ctx.all,
+                simulated_duration: ctx.all,
+                runs_done: total,
+                runs_total: total,
+            },
+        ))
     }
 
     /// One simulation on a simulation thread, holding `permit`: builds the scenario
@@ -735,270 +1223,14 @@ impl Manager {
         }
     }
 
-    async fn run_sweep(
-        self: &Arc<Self>,
-        id: u64,
-        spec: SweepSpec,
-        live: &Arc<LiveJob>,
-        permit: OwnedSemaphorePermit,
-    ) -> (Outcome, Progress) {
-        let started = Instant::now();
-        let failed = |error: JobError| (Outcome::Failed { error }, live.progress());
-        live.publish(Progress {
-            phase: JobPhase::Resolving,
-            ..live.progress()
-        });
-        // Resolve on a simulation thread (the job holds its first permit meanwhile),
-        // and read back the rows of an interrupted attempt.
-        let max_runs = self.limits.max_sweep_runs;
-        let planned = self
-            .pool
-            .run(move || {
-                std::panic::catch_unwind(|| {
-                    sweep::plan_sweep(&spec, max_runs, sweep::Check::Stored).map(|plan| {
-                        let durations = plan.durations();
-                        (plan, durations)
-                    })
-                })
-            })
-            .await;
-        let (plan, durations) = match planned {
-            Ok(Ok(Ok(p))) => p,
-            Ok(Ok(Err(e))) => {
-                return failed(JobError {
-                    code: "simulation_error".into(),
-                    message: format!("the sweep no longer resolves: {e}"),
-                });
-            }
-            Ok(Err(p)) => {
-                return failed(internal(format!(
-                    "sweep resolution panicked: {}",
-                    panic_message(p)
-                )));
-            }
-            Err(e) => return failed(internal(format!("sweep resolution failed: {e}"))),
-        };
-        let done: BTreeSet<u32> = match self.with_store(move |s| s.sweep_rows(id)).await {
-            Ok(rows) => rows.into_iter().map(|(i, _)| i).collect(),
-            Err(e) => return failed(internal(format!("cannot read the finished runs: {e}"))),
-        };
-        let plan = Arc::new(plan);
-        let total = u32::try_from(plan.len()).unwrap_or(u32::MAX);
-        let all: f64 = durations.iter().sum();
-        let durations = Arc::new(durations);
-        let duration_of = {
-            let d = durations.clone();
-            move |i: u32| d.get(i as usize).copied().unwrap_or(0.0)
-        };
-        if !done.is_empty() {
-            tracing::info!(job = id, done = done.len(), total, "sweep resumes");
-        }
-        // Progress: finished runs' simulated time plus the running ones' current time.
-        let done_t: f64 = done.iter().map(|&i| duration_of(i)).sum();
-        let tracker = Arc::new(Mutex::new((
-            done_t,
-            done.len() as u32,
-            HashMap::<u32, f64>::new(),
-        )));
-        let publish_all = {
-            let (tracker, live) = (tracker.clone(), live.clone());
-            Arc::new(move || {
-                let g = lock(&tracker);
-                let (done_t, done_n, active) = &*g;
-                let t = done_t + active.values().sum::<f64>();
-                live.publish(Progress {
-                    phase: JobPhase::Running,
-                    fraction: if all > 0.0 {
-                        (t / all).clamp(0.0, 1.0)
-                    } else {
-                        0.0
-                    },
-                    simulated_time: t,
-                    simulated_duration: all,
-                    runs_done: *done_n,
-                    runs_total: total,
-                });
-            })
-        };
-        publish_all();
-        let failure: Arc<Mutex<Option<JobError>>> = Arc::new(Mutex::new(None));
-        let mut tasks = tokio::task::JoinSet::new();
-        let mut first = Some(permit);
-        for index in (0..total).filter(|i| !done.contains(i)) {
-            let permit = match first.take() {
-                Some(p) => p,
-                None => match self.permits.clone().acquire_owned().await {
-                    Ok(p) => p,
-                    Err(_) => break,
-                },
-            };
-            if live.cancelled() {
-                break;
-            }
-            let (m, l, tr, pa, plan, failure) = (
-                self.clone(),
-                live.clone(),
-                tracker.clone(),
-                publish_all.clone(),
-                plan.clone(),
-                failure.clone(),
-            );
-            let d = duration_of(index);
-            tasks.spawn(async move {
-                let (tr2, pa2) = (tr.clone(), pa.clone());
-                let on = Arc::new(move |t: f64| {
-                    lock(&tr2).2.insert(index, t);
-                    pa2();
-                });
-                let p2 = plan.clone();
-                let finish: Finish<SweepRunSummary> =
-                    Box::new(|r: SimResult| Ok(sweep::summarize(&r)));
-                let out = m
-                    .simulate(
-                        move || p2.scenario(index as usize),
-                        permit,
-                        l.clone(),
-                        on,
-                        finish,
-                    )
-                    .await;
-                let (status, error, summary) = match out {
-                    RunOutcome::Done(s) => (JobStatus::Succeeded, None, Some(s)),
-                    RunOutcome::Failed(e) => (
-                        JobStatus::Failed,
-                        Some(format!("{}: {}", e.code, e.message)),
-                        None,
-                    ),
-                    RunOutcome::Cancelled => {
-                        lock(&tr).2.remove(&index);
-                        return; // not a row: the job is cancelled or interrupted
-                    }
-                };
-                let row = SweepRow {
-                    index,
-                    values: plan.values(index as usize),
-                    status,
-                    error,
-                    summary,
-                };
-                let stored = match serde_json::to_string(&row) {
-                    Ok(text) => {
-                        m.with_store(move |s| s.put_sweep_row(id, index, &text))
-                            .await
-                    }
-                    Err(e) => Err(StoreError(format!("row {index}: {e}"))),
-                };
-                match stored {
-                    Ok(true) => {}
-                    Ok(false) => {
-                        // The job no longer runs (deleted): stop the other runs.
-                        let _ = l.cancel.compare_exchange(
-                            CANCEL_NONE,
-                            CANCEL_USER,
-                            Ordering::SeqCst,
-                            Ordering::SeqCst,
-                        );
-                    }
-                    Err(e) => {
-                        lock(&failure).get_or_insert(internal(format!(
-                            "the row of run {index} could not be stored: {e}"
-                        )));
-                        let _ = l.cancel.compare_exchange(
-                            CANCEL_NONE,
-                            CANCEL_FAILED,
-                            Ordering::SeqCst,
-                            Ordering::SeqCst,
-                        );
-                    }
-                }
-                {
-                    let mut g = lock(&tr);
-                    g.2.remove(&index);
-                    g.0 += d;
-                    g.1 += 1;
-                }
-                pa();
-            });
-        }
-        while let Some(joined) = tasks.join_next().await {
-            if let Err(e) = joined {
-                lock(&failure).get_or_insert(internal(format!("a sweep run failed: {e}")));
-            }
-        }
-        if let Some(error) = lock(&failure).take() {
-            return failed(error);
-        }
-        let progress = live.progress();
-        if live.cancelled() {
-            return (Outcome::Cancelled, progress);
-        }
-        // Every run has its row in the store: the result is assembled from them (rows
-        // of earlier attempts included), off the executor.
-        let name = plan.name.clone();
-        let parameters = plan.parameters.clone();
-        let assembled = self
-            .with_store(move |store| {
-                let rows = store.sweep_rows(id)?;
-                let rows: Vec<SweepRow> = rows
-                    .iter()
-                    .map(|(i, text)| {
-                        serde_json::from_str(text)
-                            .map_err(|e| StoreError(format!("stored row {i} unreadable: {e}")))
-                    })
-                    .collect::<Result<_, _>>()?;
-                if rows.len() != total as usize {
-                    return Err(StoreError(format!(
-                        "{} of the {total} rows are stored",
-                        rows.len()
-                    )));
-                }
-                let succeeded = rows
-                    .iter()
-                    .filter(|r| r.status == JobStatus::Succeeded)
-                    .count() as u32;
-                let result = SweepResult {
-                    format: coopsim_api::SWEEP_FORMAT.into(),
-                    name,
-                    parameters,
-                    runs: total,
-                    succeeded,
-                    failed: total - succeeded,
-                    aggregates: sweep::aggregates(&rows),
-                    rows,
-                    wall_time_s: started.elapsed().as_secs_f64(),
-                };
-                serde_json::to_string(&result).map_err(|e| StoreError(e.to_string()))
-            })
-            .await;
-        let result = match assembled {
-            Ok(r) => r,
-            Err(e) => return failed(internal(format!("cannot assemble the sweep: {e}"))),
-        };
-        let progress = Progress {
-            phase: JobPhase::Done,
-            fraction: 1.0,
-            simulated_time: all,
-            simulated_duration: all,
-            runs_done: total,
-            runs_total: total,
-        };
-        live.publish(progress);
-        (Outcome::Succeeded { result }, progress)
-    }
-
-    /// Graceful shutdown: refuse new jobs, stop the dispatcher, interrupt running jobs
-    /// (they are re-queued and re-run at the next start) and wait up to `grace` for the
-    /// workers to record that.
+    /// Graceful shutdown: refuse new jobs, stop the dispatcher, interrupt the work
+    /// running here (it is given back to the queue, for any instance) and wait up to
+    /// `grace` for the workers to record that.
     pub async fn shutdown(&self, grace: Duration) {
         self.shutting_down.store(true, Ordering::SeqCst);
         self.shutdown_tx.send_replace(true);
         for l in lock(&self.live).values() {
-            let _ = l.cancel.compare_exchange(
-                CANCEL_NONE,
-                CANCEL_SHUTDOWN,
-                Ordering::SeqCst,
-                Ordering::SeqCst,
-            );
+            l.stop(CANCEL_SHUTDOWN);
         }
         let wait = async {
             while self.active_tasks.load(Ordering::SeqCst) > 0 {
@@ -1011,7 +1243,7 @@ impl Manager {
         };
         if tokio::time::timeout(grace, wait).await.is_err() {
             tracing::warn!(
-                "shutdown grace period over with jobs still running; they will re-run at the next start"
+                "shutdown grace period over with jobs still running; their leases expire and they run again"
             );
         }
     }

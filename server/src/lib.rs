@@ -1,11 +1,11 @@
 //! The coopsim job service: long regulation runs and parameter sweeps over a REST API
-//! (axum), persisted in SQLite, simulated by `coopsim-sim` on a bounded set of blocking
+//! (axum), persisted in SQLite or, for several instances sharing one queue, PostgreSQL, simulated by `coopsim-sim` on a bounded set of blocking
 //! threads. The browser page (`web/`) is served at `/`.
 //!
 //! * [`api`]: the `/v1` routes and their OpenAPI document;
 //! * [`jobs`]: queue, workers, cancellation, progress, shutdown;
 //! * [`labs`]: teaching labs: the instructor token, class sheets, grading;
-//! * [`store`]: the persistence trait and its SQLite implementation;
+//! * [`store`]: the persistence and coordination trait, with the SQLite and PostgreSQL stores;
 //! * [`problem`]: RFC 9457 problem details and the body and query extractors;
 //! * [`web`]: the page's files and their headers;
 //! * [`metrics`]: the Prometheus exposition.
@@ -31,7 +31,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
-use store::{JobStore, SqliteStore};
+use store::{JobStore, PgStore, SqliteStore};
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::compression::CompressionLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
@@ -43,8 +43,10 @@ use utoipa_swagger_ui::SwaggerUi;
 #[derive(Debug, Clone)]
 pub struct ServeConfig {
     pub addr: SocketAddr,
-    /// SQLite database file (created if missing).
+    /// SQLite database file (created if missing), unless `database_url` is set.
     pub db: PathBuf,
+    /// PostgreSQL (`postgres://user@host:port/db`): several instances share its queue.
+    pub database_url: Option<String>,
     pub limits: Limits,
     /// Largest accepted request body [bytes].
     pub max_body_bytes: usize,
@@ -64,6 +66,7 @@ impl Default for ServeConfig {
         ServeConfig {
             addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             db: PathBuf::from("coopsim.db"),
+            database_url: None,
             limits: Limits::default(),
             max_body_bytes: 4 << 20,
             web_dir: default_web_dir(),
@@ -184,6 +187,22 @@ async fn same_origin_only(allowed: Arc<Vec<HeaderValue>>, req: Request, next: Ne
     next.run(req).await
 }
 
+/// Opens the store `config` names (on a blocking thread: both drivers block here).
+pub async fn open_store(config: &ServeConfig) -> Result<Arc<dyn JobStore>, String> {
+    let (db, url) = (config.db.clone(), config.database_url.clone());
+    let pool = config.limits.workers * 2 + 8;
+    tokio::task::spawn_blocking(move || match url {
+        Some(url) => PgStore::connect(&url, pool)
+            .map(|s| Arc::new(s) as Arc<dyn JobStore>)
+            .map_err(|e| format!("cannot open the database: {e}")),
+        None => SqliteStore::open(&db)
+            .map(|s| Arc::new(s) as Arc<dyn JobStore>)
+            .map_err(|e| format!("cannot open the database {}: {e}", db.display())),
+    })
+    .await
+    .map_err(|e| e.to_string())?
+}
+
 /// A running server.
 pub struct Server {
     pub addr: SocketAddr,
@@ -194,16 +213,11 @@ pub struct Server {
 }
 
 impl Server {
-    /// Opens the SQLite store, re-queues interrupted jobs, binds and serves (on the
-    /// current tokio runtime).
+    /// Opens the store (PostgreSQL when `database_url` is set, else the SQLite file;
+    /// migrations run first), re-queues interrupted jobs (SQLite), binds and serves (on
+    /// the current tokio runtime).
     pub async fn start(config: ServeConfig) -> Result<Server, String> {
-        let db = config.db.clone();
-        let store: Arc<dyn JobStore> = Arc::new(
-            tokio::task::spawn_blocking(move || SqliteStore::open(&db))
-                .await
-                .map_err(|e| e.to_string())?
-                .map_err(|e| format!("cannot open the database {}: {e}", config.db.display()))?,
-        );
+        let store = open_store(&config).await?;
         Server::start_with_store(config, store).await
     }
 
@@ -245,7 +259,11 @@ impl Server {
                 })
                 .await
         });
-        tracing::info!(%addr, db = %config.db.display(), workers = config.limits.workers, instructor_token = config.instructor_token.is_some(), "coopsim serving");
+        let db = match &config.database_url {
+            Some(_) => "postgres".to_string(),
+            None => config.db.display().to_string(),
+        };
+        tracing::info!(%addr, %db, instance = %manager.instance, workers = config.limits.workers, instructor_token = config.instructor_token.is_some(), "coopsim serving");
         Ok(Server {
             addr,
             manager,

@@ -145,9 +145,19 @@ struct ServeArgs {
     /// Address to listen on.
     #[arg(long, env = "COOPSIM_ADDR", default_value = "127.0.0.1:8080")]
     addr: std::net::SocketAddr,
-    /// SQLite database file (created if missing).
+    /// SQLite database file (created if missing); not used with --database-url.
     #[arg(long, env = "COOPSIM_DB", default_value = "coopsim.db")]
     db: PathBuf,
+    /// PostgreSQL database (postgres://user[:password]@host:port/dbname, or
+    /// postgres://user@/dbname?host=/socket/dir): several instances on one database
+    /// share the queue, the sweeps, progress and cancel.
+    #[arg(long, env = "COOPSIM_DATABASE_URL")]
+    database_url: Option<String>,
+    /// Lease of a work item in milliseconds: an instance that dies loses its work to
+    /// the others after at most this long (renewed every quarter lease, at most every
+    /// 250 ms).
+    #[arg(long, env = "COOPSIM_LEASE_MS", default_value_t = 10_000)]
+    lease_ms: u64,
     /// Simulations running at once (default: the number of cores).
     #[arg(long, env = "COOPSIM_WORKERS")]
     workers: Option<usize>,
@@ -218,6 +228,17 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
     if args.max_sweep_runs == 0 {
         return Err(bad("max-sweep-runs", "must be at least 1"));
     }
+    if args.lease_ms < 100 {
+        return Err(bad("lease-ms", "must be at least 100"));
+    }
+    if let Some(url) = &args.database_url
+        && !(url.starts_with("postgres://") || url.starts_with("postgresql://"))
+    {
+        return Err(bad(
+            "database-url",
+            "must start with postgres:// or postgresql://",
+        ));
+    }
     if args.max_attempts == 0 {
         return Err(bad("max-attempts", "must be at least 1"));
     }
@@ -244,6 +265,7 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
     let config = coopsim_server::ServeConfig {
         addr: args.addr,
         db: args.db,
+        database_url: args.database_url,
         limits: coopsim_server::jobs::Limits {
             workers: args.workers.unwrap_or(defaults.limits.workers),
             queue_limit: args.queue_limit,
@@ -252,6 +274,7 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
             max_stored_jobs: args.max_stored_jobs,
             max_run_samples: args.max_run_samples,
             max_attempts: args.max_attempts,
+            lease_ms: args.lease_ms,
         },
         max_body_bytes: args.max_body_bytes,
         web_dir: args.web_dir.or(defaults.web_dir),

@@ -31,7 +31,13 @@ pub struct Metrics {
     /// Scenario compilations (`Simulation::new`): one at each submission, one before
     /// each run.
     pub compiles: Counter,
+    /// Work items this instance took over from an instance whose lease had expired.
+    pub takeovers: Counter,
     jobs: Family<StatusLabel, Gauge>,
+    leases_held: Gauge,
+    cluster_leases: Gauge,
+    cluster_items_queued: Gauge,
+    cluster_leases_expired: Gauge,
     queue_length: Gauge,
     workers: Gauge,
     steps_per_second: Gauge<f64, AtomicU64>,
@@ -47,7 +53,12 @@ impl Metrics {
             runs: Counter::default(),
             jobs_finished: Counter::default(),
             compiles: Counter::default(),
+            takeovers: Counter::default(),
             jobs: Family::default(),
+            leases_held: Gauge::default(),
+            cluster_leases: Gauge::default(),
+            cluster_items_queued: Gauge::default(),
+            cluster_leases_expired: Gauge::default(),
             queue_length: Gauge::default(),
             workers: Gauge::default(),
             steps_per_second: Gauge::default(),
@@ -56,7 +67,7 @@ impl Metrics {
         registry.register("jobs", "Stored jobs by status", m.jobs.clone());
         registry.register(
             "queue_length",
-            "Jobs waiting for a worker",
+            "Jobs waiting for a worker (the shared queue)",
             m.queue_length.clone(),
         );
         registry.register(
@@ -99,12 +110,49 @@ impl Metrics {
             "Jobs ended since start",
             m.jobs_finished.clone(),
         );
+        registry.register(
+            "lease_takeovers",
+            "Work items this instance took over from an instance whose lease had expired",
+            m.takeovers.clone(),
+        );
+        registry.register(
+            "leases_held",
+            "Work items this instance holds a lease on",
+            m.leases_held.clone(),
+        );
+        registry.register(
+            "cluster_leases",
+            "Work items leased with a live lease, over all instances",
+            m.cluster_leases.clone(),
+        );
+        registry.register(
+            "cluster_items_queued",
+            "Work items (single runs, runs of sweeps) waiting for an instance",
+            m.cluster_items_queued.clone(),
+        );
+        registry.register(
+            "cluster_leases_expired",
+            "Work items whose lease expired and that no instance has taken over yet",
+            m.cluster_leases_expired.clone(),
+        );
         m.workers.set(i64::try_from(workers).unwrap_or(i64::MAX));
         Metrics { registry, ..m }
     }
 
-    /// The exposition, with the gauges set from the store's counts and the queue.
-    pub fn render(&self, counts: &[(JobStatus, u64)], queue_length: usize) -> String {
+    /// The exposition, with the gauges set from the store's counts, the shared queue
+    /// and the leases (this instance's and the cluster's).
+    pub fn render(
+        &self,
+        counts: &[(JobStatus, u64)],
+        cluster: &crate::store::ClusterCounts,
+        leases_held: usize,
+    ) -> String {
+        let gauge = |n: u64| i64::try_from(n).unwrap_or(i64::MAX);
+        let queue_length = crate::store::queued(counts);
+        self.leases_held.set(gauge(leases_held as u64));
+        self.cluster_leases.set(gauge(cluster.leases));
+        self.cluster_items_queued.set(gauge(cluster.items_queued));
+        self.cluster_leases_expired.set(gauge(cluster.expired));
         for (status, n) in counts {
             self.jobs
                 .get_or_create(&StatusLabel {
@@ -112,8 +160,7 @@ impl Metrics {
                 })
                 .set(i64::try_from(*n).unwrap_or(i64::MAX));
         }
-        self.queue_length
-            .set(i64::try_from(queue_length).unwrap_or(i64::MAX));
+        self.queue_length.set(gauge(queue_length));
         let busy = self.busy_seconds.get();
         self.steps_per_second.set(if busy > 0.0 {
             self.steps.get() as f64 / busy

@@ -15,7 +15,7 @@ use super::{
     panic_message,
 };
 use crate::labs::{self as class_labs, LabClassRow, VariantCost};
-use crate::store::{Outcome, StoreError};
+use crate::store::{Outcome, RowStored, StoreError};
 use coopsim_api::{JobError, JobPhase, JobStatus, Lab, Progress};
 use coopsim_sim::labs;
 use serde::{Deserialize, Serialize};
@@ -261,8 +261,8 @@ impl Manager {
                     Err(e) => Err(StoreError(format!("student {index}: {e}"))),
                 };
                 match stored {
-                    Ok(true) => {}
-                    Ok(false) => {
+                    Ok(RowStored::Done { .. } | RowStored::Last) => {}
+                    Ok(RowStored::NotRunning) => {
                         // The job no longer runs (deleted): stop the other students.
                         let _ = l.cancel.compare_exchange(
                             CANCEL_NONE,

@@ -3,7 +3,8 @@
 
 use coopsim_api::{JobError, JobStatus, Progress};
 use coopsim_server::store::{
-    JobRecord, JobStore, NewJob, Outcome, SqliteStore, Started, StoreError, StoreResult,
+    Claimed, ClusterCounts, JobRecord, JobState, JobStore, NewJob, Outcome, RowStored, SqliteStore,
+    Started, StoreError, StoreResult,
 };
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::SeqCst};
@@ -11,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering::SeqCst};
 /// The SQLite store, with switches that make calls fail as a full disk would.
 pub struct Flaky {
     inner: SqliteStore,
-    /// `start` fails.
+    /// `start` fails (after the claim: the job is known, and the failure is its own).
     pub start: AtomicBool,
     /// `finish` with a result fails (a result larger than the store takes).
     pub results: AtomicBool,
@@ -57,12 +58,29 @@ impl JobStore for Flaky {
         self.check(false)?;
         self.inner.list(status, limit, offset)
     }
-    fn start(&self, id: u64, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {
+    fn claim(&self, owner: &str, now_ms: i64, lease_ms: i64) -> StoreResult<Option<Claimed>> {
+        // The lease itself is not a job's write: a failing disk shows at the start.
+        self.check(false)?;
+        self.inner.claim(owner, now_ms, lease_ms)
+    }
+    fn start(&self, item: &Claimed, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {
         self.check(true)?;
         if self.start.load(SeqCst) {
             return Err(StoreError("database is locked (test)".into()));
         }
-        self.inner.start(id, now_ms, max_attempts)
+        self.inner.start(item, now_ms, max_attempts)
+    }
+    fn heartbeat(
+        &self,
+        owner: &str,
+        now_ms: i64,
+        lease_ms: i64,
+        progress: &[(u64, Progress)],
+        follow: &[u64],
+    ) -> StoreResult<Vec<JobState>> {
+        self.check(true)?;
+        self.inner
+            .heartbeat(owner, now_ms, lease_ms, progress, follow)
     }
     fn finish(&self, id: u64, o: Outcome, p: &Progress, now_ms: i64) -> StoreResult<bool> {
         self.check(true)?;
@@ -79,11 +97,15 @@ impl JobStore for Flaky {
         self.check(true)?;
         self.inner.cancel_queued(id, now_ms)
     }
-    fn requeue(&self, id: u64) -> StoreResult<()> {
+    fn request_cancel(&self, id: u64) -> StoreResult<bool> {
         self.check(true)?;
-        self.inner.requeue(id)
+        self.inner.request_cancel(id)
     }
-    fn recover(&self) -> StoreResult<Vec<u64>> {
+    fn release(&self, item: &Claimed, owner: &str) -> StoreResult<()> {
+        self.check(true)?;
+        self.inner.release(item, owner)
+    }
+    fn recover(&self) -> StoreResult<u64> {
         self.check(true)?;
         self.inner.recover()
     }
@@ -91,7 +113,7 @@ impl JobStore for Flaky {
         self.check(false)?;
         self.inner.result(id)
     }
-    fn put_sweep_row(&self, job: u64, index: u32, row: &str) -> StoreResult<bool> {
+    fn put_sweep_row(&self, job: u64, index: u32, row: &str) -> StoreResult<RowStored> {
         self.check(true)?;
         self.inner.put_sweep_row(job, index, row)
     }
@@ -106,6 +128,14 @@ impl JobStore for Flaky {
     fn counts(&self) -> StoreResult<Vec<(JobStatus, u64)>> {
         self.check(false)?;
         self.inner.counts()
+    }
+    fn cluster(&self, now_ms: i64) -> StoreResult<ClusterCounts> {
+        self.check(false)?;
+        self.inner.cluster(now_ms)
+    }
+    fn describe(&self) -> StoreResult<serde_json::Value> {
+        self.check(false)?;
+        self.inner.describe()
     }
     fn prune(&self, keep: u64) -> StoreResult<u64> {
         self.check(true)?;

@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 pub mod flaky;
+pub mod pg;
 
 use coopsim_server::jobs::Limits;
 use coopsim_server::{ServeConfig, Server};
@@ -30,6 +31,7 @@ pub fn limits(workers: usize) -> Limits {
         max_stored_jobs: 10_000,
         max_run_samples: 100_000,
         max_attempts: 3,
+        lease_ms: 10_000,
     }
 }
 
@@ -38,6 +40,7 @@ pub fn config(db: &Path, limits: Limits) -> ServeConfig {
     ServeConfig {
         addr: "127.0.0.1:0".parse().unwrap(),
         db: db.to_path_buf(),
+        database_url: None,
         limits,
         max_body_bytes: 256 << 10,
         web_dir: None,
