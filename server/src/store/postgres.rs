@@ -458,39 +458,50 @@ impl JobStore for PgStore {
             .collect::<StoreResult<Vec<_>>>()?;
         let follow_keys: Vec<i64> = follow.iter().map(|&id| key(id)).collect();
         self.block(async {
+            // Statements of their own, not one transaction: each takes its row locks in
+            // the order every other write takes them (a job before its items), so a
+            // heartbeat never deadlocks with a sweep's row being stored.
             let mut c = self.pool.get().await?;
-            let tx = c.transaction().await?;
-            tx.execute(
+            c.execute(
                 "UPDATE work_items SET lease_until = $2 WHERE owner = $1 AND state = 'running'",
                 &[&owner, &(now_ms + lease_ms)],
             )
             .await?;
             for (id, p, done) in &updates {
-                tx.execute(
+                c.execute(
                     "UPDATE jobs SET progress = $2, runs_done = $3 WHERE id = $1 AND status = 'running' AND runs_done <= $3",
                     &[id, p, done],
                 )
                 .await?;
             }
-            let orphans = tx
+            // Cancelled jobs that nobody holds any more (their instance died).
+            let orphans = c
                 .query(
-                    "UPDATE jobs j SET status = 'cancelled', finished_ms = $1
-                     WHERE status = 'running' AND cancel_requested
-                       AND NOT EXISTS (SELECT 1 FROM work_items w WHERE w.job = j.id AND w.state = 'running' AND w.lease_until >= $1)
-                     RETURNING id",
+                    "SELECT id FROM jobs j WHERE status = 'running' AND cancel_requested
+                       AND NOT EXISTS (SELECT 1 FROM work_items w WHERE w.job = j.id AND w.state = 'running' AND w.lease_until >= $1)",
                     &[&now_ms],
                 )
                 .await?;
             for o in orphans {
-                drop_work(&tx, o.try_get(0)?).await?;
+                let id: i64 = o.try_get(0)?;
+                let tx = c.transaction().await?;
+                let n = tx
+                    .execute(
+                        "UPDATE jobs SET status = 'cancelled', finished_ms = $2 WHERE id = $1 AND status = 'running'",
+                        &[&id, &now_ms],
+                    )
+                    .await?;
+                if n > 0 {
+                    drop_work(&tx, id).await?;
+                }
+                tx.commit().await?;
             }
-            let found = tx
+            let found = c
                 .query(
                     "SELECT id, status, cancel_requested FROM jobs WHERE id = ANY($1)",
                     &[&follow_keys],
                 )
                 .await?;
-            tx.commit().await?;
             let mut states = Vec::with_capacity(follow.len());
             for &id in follow {
                 let row = found

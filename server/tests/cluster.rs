@@ -1,0 +1,359 @@
+//! Several `coopsim serve` processes (the real binary) on one real PostgreSQL database
+//! ([`common::pg`]): a shared sweep, kill -9 of an instance mid-sweep, cancel and event
+//! streams through another instance than the one running the job, visibility, the
+//! submit-to-start latency on an idle cluster, and results equal to SQLite's.
+
+mod common;
+
+use common::{WAIT, cli_result, deterministic, long_run, preset_scenario};
+use serde_json::{Value, json};
+use std::collections::BTreeSet;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Proc {
+    child: Child,
+    base: String,
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// An instance on `database` (a PostgreSQL URL, or a SQLite file when it has no
+/// scheme), with one worker and a lease of 1.5 s.
+fn spawn(database: &str) -> Proc {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_coopsim"));
+    cmd.args([
+        "serve",
+        "--addr",
+        "127.0.0.1:0",
+        "--workers",
+        "1",
+        "--lease-ms",
+        "1500",
+    ]);
+    if database.starts_with("postgres://") {
+        cmd.args(["--database-url", database]);
+    } else {
+        cmd.args(["--db", database]);
+    }
+    let mut child = cmd
+        .env("COOPSIM_LOG", "warn")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut sent = false;
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if !sent && let Some(rest) = line.strip_prefix("coopsim serving on ") {
+                let url = rest.split_whitespace().next().unwrap().to_string();
+                tx.send(url).unwrap();
+                sent = true;
+            } else if !sent {
+                eprintln!("instance: {line}");
+            }
+        }
+    });
+    let base = rx
+        .recv_timeout(WAIT)
+        .expect("the server announces its address");
+    Proc { child, base }
+}
+
+fn cluster(n: usize) -> (String, Vec<Proc>) {
+    let url = common::pg::database();
+    let procs = (0..n).map(|_| spawn(&url)).collect();
+    (url, procs)
+}
+
+async fn get(http: &reqwest::Client, url: String) -> Value {
+    http.get(url).send().await.unwrap().json().await.unwrap()
+}
+
+async fn submit(http: &reqwest::Client, base: &str, body: &Value) -> u64 {
+    let r = http
+        .post(format!("{base}/v1/jobs"))
+        .json(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    r.json::<Value>().await.unwrap()["id"].as_u64().unwrap()
+}
+
+async fn wait(http: &reqwest::Client, base: &str, id: u64, pred: impl Fn(&Value) -> bool) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let j = get(http, format!("{base}/v1/jobs/{id}")).await;
+        if pred(&j) {
+            return j;
+        }
+        assert!(t0.elapsed() < WAIT * 2, "job {id} stuck: {j}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+fn terminal(j: &Value) -> bool {
+    ["succeeded", "failed", "cancelled"].contains(&j["status"].as_str().unwrap_or(""))
+}
+
+/// A figure of `/metrics`.
+async fn metric(http: &reqwest::Client, base: &str, name: &str) -> f64 {
+    let text = http
+        .get(format!("{base}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    text.lines()
+        .find_map(|l| l.strip_prefix(name)?.strip_prefix(' '))
+        .unwrap_or_else(|| panic!("no {name} in {text}"))
+        .parse()
+        .unwrap()
+}
+
+fn sweep_body(runs: usize, duration: f64) -> Value {
+    let masses: Vec<f64> = (0..runs).map(|i| 2.5 + 0.002 * i as f64).collect();
+    json!({"sweep": {
+        "base": {"preset": "object_mass_error", "overrides": {"/sim/duration": duration, "/sim/record_dt": 0.1}},
+        "grid": [{"path": "/controller/gravity_compensation/object_mass", "values": masses}]
+    }})
+}
+
+/// A 256-run sweep submitted to A is run by all three instances; C is killed with
+/// SIGKILL mid-sweep, its leased run is taken over when the lease expires, and the
+/// result has exactly one row per run.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn three_instances_share_a_256_run_sweep_and_a_kill_9_loses_no_run() {
+    let (_url, mut procs) = cluster(3);
+    let http = reqwest::Client::new();
+    let bases: Vec<String> = procs.iter().map(|p| p.base.clone()).collect();
+    let id = submit(&http, &bases[0], &sweep_body(256, 0.5)).await;
+    // Every instance has run some runs before C dies.
+    let t0 = Instant::now();
+    loop {
+        let mut all = true;
+        for b in &bases {
+            all &= metric(&http, b, "coopsim_runs_total").await >= 3.0;
+        }
+        if all {
+            break;
+        }
+        assert!(t0.elapsed() < WAIT, "not every instance takes part");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let c_ran = metric(&http, &bases[2], "coopsim_runs_total").await;
+    let j = get(&http, format!("{}/v1/jobs/{id}", bases[1])).await;
+    assert_eq!(j["status"], "running", "{j}");
+    assert!(
+        j["progress"]["runs_done"].as_u64().unwrap() < 200,
+        "too late to kill: {j}"
+    );
+    let mut c = procs.pop().unwrap();
+    c.child.kill().unwrap(); // SIGKILL: no shutdown code runs, its lease stays
+    c.child.wait().unwrap();
+    let j = wait(&http, &bases[1], id, terminal).await;
+    assert_eq!(j["status"], "succeeded", "{j}");
+    let r = get(&http, format!("{}/v1/jobs/{id}/result", bases[0])).await;
+    let rows = r["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 256);
+    assert_eq!(r["runs"], 256);
+    assert_eq!(r["succeeded"], 256, "{}", r["failed"]);
+    let idx: BTreeSet<u64> = rows
+        .iter()
+        .map(|row| row["index"].as_u64().unwrap())
+        .collect();
+    assert_eq!(idx, (0..256).collect(), "each run exactly once");
+    let a_ran = metric(&http, &bases[0], "coopsim_runs_total").await;
+    let b_ran = metric(&http, &bases[1], "coopsim_runs_total").await;
+    assert!(a_ran > 0.0 && b_ran > 0.0 && c_ran > 0.0);
+    assert!(
+        a_ran + b_ran + c_ran >= 256.0,
+        "{a_ran} + {b_ran} + {c_ran}"
+    );
+    let takeovers = metric(&http, &bases[0], "coopsim_lease_takeovers_total").await
+        + metric(&http, &bases[1], "coopsim_lease_takeovers_total").await;
+    eprintln!("runs: A {a_ran}, B {b_ran}, C {c_ran} (killed); takeovers {takeovers}");
+    // The table is the one a single SQLite instance computes.
+    let dir = tempfile::tempdir().unwrap();
+    let solo = spawn(dir.path().join("solo.db").to_str().unwrap());
+    let body = sweep_body(256, 0.5);
+    let sid = submit(&http, &solo.base, &body).await;
+    wait(&http, &solo.base, sid, terminal).await;
+    let s = get(&http, format!("{}/v1/jobs/{sid}/result", solo.base)).await;
+    assert_eq!(s["rows"], r["rows"]);
+    assert_eq!(s["aggregates"], r["aggregates"]);
+}
+
+/// Reads server-sent events until `stop` says so or the stream ends; (event, data, at).
+async fn read_events(
+    mut r: reqwest::Response,
+    until: impl Fn(&str) -> bool,
+) -> Vec<(String, Value, Instant)> {
+    let mut out = Vec::new();
+    let mut buf = String::new();
+    let read = tokio::time::timeout(WAIT, async {
+        while let Some(chunk) = r.chunk().await.unwrap() {
+            buf.push_str(std::str::from_utf8(&chunk).unwrap());
+            while let Some(end) = buf.find("\n\n") {
+                let block: String = buf.drain(..end + 2).collect();
+                let ev = block.lines().find_map(|l| l.strip_prefix("event:"));
+                let data = block.lines().find_map(|l| l.strip_prefix("data:"));
+                if let (Some(ev), Some(data)) = (ev, data) {
+                    let ev = ev.trim().to_string();
+                    let stop = until(&ev);
+                    out.push((
+                        ev,
+                        serde_json::from_str(data.trim()).unwrap(),
+                        Instant::now(),
+                    ));
+                    if stop {
+                        return;
+                    }
+                }
+            }
+        }
+    })
+    .await;
+    assert!(read.is_ok(), "the event stream did not end: {out:?}");
+    out
+}
+
+/// Which instance holds the lease of a job (from `/healthz`).
+async fn runner(http: &reqwest::Client, bases: &[String]) -> usize {
+    let t0 = Instant::now();
+    loop {
+        for (i, b) in bases.iter().enumerate() {
+            if get(http, format!("{b}/healthz")).await["leases_held"] == 1 {
+                return i;
+            }
+        }
+        assert!(t0.elapsed() < WAIT, "nobody runs the job");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+/// Any instance answers for any job: a job submitted to A is visible at once on C;
+/// the events of a job running on X, read through Y, follow its progress (at least
+/// once a second) to its final status; a cancel sent to Y stops it on X within 1 s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancel_and_events_through_another_instance() {
+    let (_url, procs) = cluster(3);
+    let http = reqwest::Client::new();
+    let bases: Vec<String> = procs.iter().map(|p| p.base.clone()).collect();
+    let id = submit(&http, &bases[0], &long_run()).await;
+    let seen = http
+        .get(format!("{}/v1/jobs/{id}", bases[2]))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        seen.status(),
+        200,
+        "a job submitted to A is visible on C at once"
+    );
+    let x = runner(&http, &bases).await;
+    let y = (x + 1) % 3;
+    wait(&http, &bases[y], id, |j| {
+        j["status"] == "running" && j["progress"]["simulated_time"].as_f64().unwrap() > 0.0
+    })
+    .await;
+    let stream = http
+        .get(format!("{}/v1/jobs/{id}/events", bases[y]))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(stream.status(), 200);
+    let reader = tokio::spawn(read_events(stream, |ev| ev == "status"));
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let asked = Instant::now();
+    let r = http
+        .post(format!("{}/v1/jobs/{id}/cancel", bases[y]))
+        .json(&json!({}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let j = wait(&http, &bases[x], id, terminal).await;
+    let took = asked.elapsed();
+    assert_eq!(j["status"], "cancelled", "{j}");
+    assert!(took < Duration::from_secs(1), "the cancel took {took:?}");
+    let events = reader.await.unwrap();
+    let (last, data, _) = events.last().unwrap();
+    assert_eq!(
+        (last.as_str(), &data["status"]),
+        ("status", &json!("cancelled"))
+    );
+    let progress: Vec<&(String, Value, Instant)> =
+        events.iter().filter(|e| e.0 == "progress").collect();
+    assert!(progress.len() >= 3, "{events:?}");
+    for w in progress.windows(2) {
+        let (t0, t1) = (&w[0].1["simulated_time"], &w[1].1["simulated_time"]);
+        assert!(
+            t1.as_f64() >= t0.as_f64(),
+            "progress went back: {t0} -> {t1}"
+        );
+        assert!(
+            w[1].2 - w[0].2 <= Duration::from_millis(1200),
+            "a gap in the updates"
+        );
+    }
+    eprintln!(
+        "cancel through another instance took {took:?}; {} progress events",
+        progress.len()
+    );
+}
+
+/// On an idle cluster a submitted job starts at once (woken by NOTIFY, no polling):
+/// submit-to-start latency from the jobs' own timestamps.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_starts_within_100_ms_on_an_idle_cluster() {
+    let (_url, procs) = cluster(3);
+    let http = reqwest::Client::new();
+    let mut latencies = Vec::new();
+    for i in 0..12 {
+        let base = &procs[i % 3].base;
+        // Let every instance fall idle (waiting for a wake-up, not between polls).
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let id = submit(&http, base, &common::short("consistent", 0.05)).await;
+        let j = wait(&http, base, id, terminal).await;
+        assert_eq!(j["status"], "succeeded");
+        let ms = |k: &str| {
+            j[k].as_str()
+                .unwrap()
+                .parse::<jiff::Timestamp>()
+                .unwrap()
+                .as_millisecond()
+        };
+        latencies.push(ms("started_at") - ms("created_at"));
+    }
+    latencies.sort();
+    let median = latencies[latencies.len() / 2];
+    eprintln!("submit -> start on an idle 3-instance cluster: {latencies:?} ms");
+    assert!(median <= 100, "median {median} ms: {latencies:?}");
+    assert!(*latencies.last().unwrap() <= 500, "{latencies:?}");
+}
+
+/// A scenario run through PostgreSQL gives the result `coopsim run` gives (apart from
+/// the wall time), as through SQLite.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_through_postgres_equals_the_command_line() {
+    let (_url, procs) = cluster(1);
+    let http = reqwest::Client::new();
+    let scenario = preset_scenario("inconsistent_pd", &[("/sim/duration", json!(2.0))]);
+    let id = submit(&http, &procs[0].base, &json!({"scenario": scenario})).await;
+    let j = wait(&http, &procs[0].base, id, terminal).await;
+    assert_eq!(j["status"], "succeeded", "{j}");
+    let r = get(&http, format!("{}/v1/jobs/{id}/result", procs[0].base)).await;
+    assert_eq!(deterministic(r), deterministic(cli_result(&scenario)));
+}
