@@ -4,8 +4,9 @@
 #         (wasm-opt 132, playwright-core, katex and axe-core, pinned in web/package-lock.json;
 #         npm ci again whenever an installed package differs from the lockfile);
 #         (Debian's nodejs and npm first if the machine has no node);
-#   test: also Debian's chromium and chromium-driver (the browser tests), wrk, and
-#         python3-venv when Python cannot make a virtual environment (schemathesis).
+#   test: also Debian's chromium and chromium-driver (the browser tests), wrk,
+#         python3-venv when Python cannot make a virtual environment (schemathesis), and
+#         postgresql (the PostgreSQL store's tests, run by scripts/pg.sh).
 # Usage: bash scripts/setup.sh [base|test]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -53,6 +54,10 @@ if [ "$what" = test ]; then
   if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null || ! command -v wrk >/dev/null; then
     # Not Debian's binaryen: its wasm-opt 108 corrupts wasm-bindgen output.
     apt_install chromium chromium-driver wrk
+  fi
+  # The PostgreSQL store's tests start a throw-away cluster from Debian's package.
+  if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+    apt_install postgresql
   fi
   # Debian's python3 makes virtual environments only with python3-venv (ensurepip).
   if ! python3 -c 'import ensurepip, venv' 2>/dev/null; then

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Runs every test of the project on a fresh machine: installs what is missing
 # (scripts/setup.sh test), then formatting and lints (native and wasm32), the browser
-# page's wasm build, the workspace tests (unit, integration, server over TCP, doc), the
+# page's wasm build, the workspace tests (unit, integration, server over TCP, doc; the
+# PostgreSQL store and several instances on one database against a real PostgreSQL
+# cluster started by scripts/pg.sh), the
 # wasm binding in Chromium (wasm-bindgen-test), schema-driven API testing of the live
 # server (schemathesis, scripts/schemathesis.sh) and the end-to-end page test against
 # the real server (screenshot: target/e2e/page.png).
@@ -17,8 +19,8 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 cargo clippy -p coopsim-sim --all-targets --target wasm32-unknown-unknown --locked -- -D warnings
 echo "== browser page wasm build (web/pkg)"
 bash scripts/build-web.sh
-echo "== workspace tests"
-cargo test --workspace --locked
+echo "== workspace tests (the PostgreSQL store's on a real server started by scripts/pg.sh)"
+bash scripts/pg.sh cargo test --workspace --locked
 echo "== wasm binding in Chromium (wasm-bindgen-test)"
 CHROMEDRIVER=/usr/bin/chromedriver cargo test -p coopsim-sim --target wasm32-unknown-unknown --locked --test wasm_binding
 echo "== schema-driven API testing (schemathesis against the live server's /openapi.json)"
