@@ -448,15 +448,34 @@ async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult
     responses(
         (status = 204, description = "Deleted"),
         (status = 400, description = "Bad id", body = Problem, content_type = "application/problem+json"),
-        (status = 403, description = "A cross-origin request from a page not allowed with --cors-origin", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "A class job without the instructor token, or with another one", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A cross-origin request from a page not allowed with --cors-origin, or a class job with a token of a server without an instructor token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Storage unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
-async fn delete_job(State(s): State<AppState>, Path(id): Path<String>) -> ApiResult<StatusCode> {
+async fn delete_job(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    credentials: labs::Credentials,
+) -> ApiResult<StatusCode> {
     let id = parse_id(&id)?;
+    authorize_control(&s, id, &credentials).await?;
     s.manager.delete(id).await.map_err(control_error(id))?;
     Ok(StatusCode::NO_CONTENT)
+}
+
+/// A class job (its sheet is the instructor's work) is cancelled or deleted only with
+/// the instructor token; any other job by anyone who may reach the server.
+async fn authorize_control(
+    s: &AppState,
+    id: u64,
+    credentials: &labs::Credentials,
+) -> ApiResult<()> {
+    if load(&s.manager, id).await?.kind == JobKind::Class {
+        labs::authorize(s, credentials)?;
+    }
+    Ok(())
 }
 
 fn control_error(id: u64) -> impl Fn(ControlError) -> ApiError {
@@ -485,7 +504,8 @@ pub struct CancelRequest {}
     responses(
         (status = 202, description = "Cancellation requested (or done); the job as it is now", body = Job),
         (status = 400, description = "Bad id or malformed JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 403, description = "A cross-origin request from a page not allowed with --cors-origin", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "A class job without the instructor token, or with another one", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A cross-origin request from a page not allowed with --cors-origin, or a class job with a token of a server without an instructor token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "The job has already ended", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
@@ -497,9 +517,11 @@ pub struct CancelRequest {}
 async fn cancel_job(
     State(s): State<AppState>,
     Path(id): Path<String>,
+    credentials: labs::Credentials,
     JsonBody(CancelRequest {}): JsonBody<CancelRequest>,
 ) -> ApiResult<(StatusCode, Json<Job>)> {
     let id = parse_id(&id)?;
+    authorize_control(&s, id, &credentials).await?;
     let rec = s.manager.cancel(id).await.map_err(control_error(id))?;
     Ok((StatusCode::ACCEPTED, Json(job_view(&s.manager, rec))))
 }

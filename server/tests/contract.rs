@@ -166,6 +166,46 @@ async fn lab_routes(
         )
         .await;
     }
+    // Cancelling or deleting a class job is the instructor's: 401 without the token, 403
+    // on a server without one.
+    let cancel = "/v1/jobs/{id}/cancel";
+    let (status, _) = c
+        .call(
+            "POST",
+            cancel,
+            h.post(u(&format!("/v1/jobs/{id}/cancel"))).json(&json!({})),
+        )
+        .await;
+    assert_eq!(status, 401);
+    let (status, _) = c
+        .call(
+            "POST",
+            cancel,
+            open.http
+                .post(open.url(&format!("/v1/jobs/{}/cancel", stored.id)))
+                .bearer_auth(TOKEN)
+                .json(&json!({})),
+        )
+        .await;
+    assert_eq!(status, 403);
+    let (status, _) = c
+        .call(
+            "DELETE",
+            "/v1/jobs/{id}",
+            h.delete(u(&format!("/v1/jobs/{id}"))),
+        )
+        .await;
+    assert_eq!(status, 401);
+    let (status, _) = c
+        .call(
+            "DELETE",
+            "/v1/jobs/{id}",
+            open.http
+                .delete(open.url(&format!("/v1/jobs/{}", stored.id)))
+                .bearer_auth(TOKEN),
+        )
+        .await;
+    assert_eq!(status, 403);
 }
 
 struct Checker {

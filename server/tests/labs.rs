@@ -239,6 +239,30 @@ async fn answers_only_with_the_instructor_token() {
         }
         assert_eq!(get_as(&s, &path, Some(TOKEN)).await.0, 200, "{route}");
     }
+    // Nobody but the instructor cancels or deletes a class (found in review: a student
+    // could delete the class's sheet).
+    for t in [None, Some(WRONG)] {
+        let mut rq = s.http.delete(s.url(&format!("/v1/jobs/{id}")));
+        if let Some(t) = t {
+            rq = rq.bearer_auth(t);
+        }
+        assert_eq!(rq.send().await.unwrap().status().as_u16(), 401, "{t:?}");
+        let mut rq = s
+            .http
+            .post(s.url(&format!("/v1/jobs/{id}/cancel")))
+            .json(&serde_json::json!({}));
+        if let Some(t) = t {
+            rq = rq.bearer_auth(t);
+        }
+        assert_eq!(rq.send().await.unwrap().status().as_u16(), 401, "{t:?}");
+    }
+    assert_eq!(
+        get_as(&s, &format!("/v1/jobs/{id}/result"), Some(TOKEN))
+            .await
+            .0,
+        200,
+        "still there"
+    );
     // Runs and sweeps stay open to all.
     let run = s.submit(&short("consistent", 0.2)).await;
     s.wait_terminal(run).await;
@@ -385,7 +409,7 @@ async fn lab_routes_and_bad_class_requests() {
         .await
         .unwrap();
     assert_eq!(r.status().as_u16(), 403);
-    // A class is a job like the others: listed, cancelled, deleted.
+    // A class is a job like the others: listed, cancelled (by the instructor), deleted.
     let (status, job) =
         post_class(&s, LAB, &body_of(&["a", "b", "c", "d", "e"]), Some(TOKEN)).await;
     assert_eq!(status, 202);
@@ -399,11 +423,28 @@ async fn lab_routes_and_bad_class_requests() {
             .any(|j| j["id"] == id && j["kind"] == "class")
     );
     let (status, _) = s.post(&format!("/v1/jobs/{id}/cancel"), &json!({})).await;
-    assert_eq!(status, 202);
+    assert_eq!(status, 401, "the instructor's token is needed");
+    let r = s
+        .http
+        .post(s.url(&format!("/v1/jobs/{id}/cancel")))
+        .bearer_auth(TOKEN)
+        .json(&json!({}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
     let end = wait_end(&s, id).await;
     assert_eq!(end["status"], "cancelled");
     let (status, _, _) = get_as(&s, &format!("/v1/jobs/{id}/result"), Some(TOKEN)).await;
     assert_eq!(status, 409);
+    let r = s
+        .http
+        .delete(s.url(&format!("/v1/jobs/{id}")))
+        .bearer_auth(TOKEN)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 204);
     s.stop().await;
 }
 
