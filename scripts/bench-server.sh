@@ -8,7 +8,7 @@
 # Needs wrk (apt-get install -y wrk) and a release build (cargo build --release -p coopsim).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-BIN=target/release/coopsim
+BIN=${COOPSIM_BIN:-target/release/coopsim}
 [ -x "$BIN" ] || cargo build --release -p coopsim
 command -v wrk >/dev/null || { echo "wrk is missing: apt-get install -y wrk" >&2; exit 1; }
 TMP=$(mktemp -d)
