@@ -244,6 +244,26 @@ fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "unknown panic".into())
 }
 
+/// The outcome of a resolution (a sweep's plan, a class's variants) run on the
+/// simulation pool under `catch_unwind`: its value, or the job's error naming `what`.
+pub(crate) fn resolved<T, E: std::fmt::Display>(
+    what: &str,
+    planned: Result<std::thread::Result<Result<T, E>>, String>,
+) -> Result<T, JobError> {
+    match planned {
+        Ok(Ok(Ok(v))) => Ok(v),
+        Ok(Ok(Err(e))) => Err(JobError {
+            code: "simulation_error".into(),
+            message: format!("the {what} no longer resolves: {e}"),
+        }),
+        Ok(Err(p)) => Err(internal(format!(
+            "{what} resolution panicked: {}",
+            panic_message(p)
+        ))),
+        Err(e) => Err(internal(format!("{what} resolution failed: {e}"))),
+    }
+}
+
 fn internal(message: impl Into<String>) -> JobError {
     JobError {
         code: "internal_error".into(),
@@ -871,22 +891,7 @@ impl Manager {
                 })
             })
             .await;
-        let (plan, durations) = match planned {
-            Ok(Ok(Ok(p))) => p,
-            Ok(Ok(Err(e))) => {
-                return Err(JobError {
-                    code: "simulation_error".into(),
-                    message: format!("the sweep no longer resolves: {e}"),
-                });
-            }
-            Ok(Err(p)) => {
-                return Err(internal(format!(
-                    "sweep resolution panicked: {}",
-                    panic_message(p)
-                )));
-            }
-            Err(e) => return Err(internal(format!("sweep resolution failed: {e}"))),
-        };
+        let (plan, durations) = resolved("sweep", planned)?;
         let stored = self
             .with_store(move |s| s.sweep_rows(id))
             .await

@@ -12,7 +12,7 @@
 
 use super::{
     CANCEL_FAILED, CANCEL_NONE, CANCEL_USER, LiveJob, Manager, PUBLISH_EVERY, internal, lock,
-    panic_message,
+    panic_message, resolved,
 };
 use crate::labs::{self as class_labs, LabClassRow, VariantCost};
 use crate::store::{Outcome, RowStored, StoreError};
@@ -72,21 +72,9 @@ impl Manager {
                 })
                 .await
         };
-        let costs = match planned {
-            Ok(Ok(Ok(c))) => c,
-            Ok(Ok(Err(e))) => {
-                return failed(JobError {
-                    code: "simulation_error".into(),
-                    message: format!("the class no longer resolves: {e}"),
-                });
-            }
-            Ok(Err(p)) => {
-                return failed(internal(format!(
-                    "class resolution panicked: {}",
-                    panic_message(p)
-                )));
-            }
-            Err(e) => return failed(internal(format!("class resolution failed: {e}"))),
+        let costs = match resolved("class", planned) {
+            Ok(c) => c,
+            Err(e) => return failed(e),
         };
         if let Some((s, c)) = spec
             .students
