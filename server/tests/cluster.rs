@@ -5,67 +5,24 @@
 
 mod common;
 
+use common::proc::{Proc, serve};
 use common::{WAIT, cli_result, deterministic, long_run, preset_scenario};
 use serde_json::{Value, json};
 use std::collections::BTreeSet;
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::ffi::OsStr;
 use std::time::{Duration, Instant};
-
-struct Proc {
-    child: Child,
-    base: String,
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 /// An instance on `database` (a PostgreSQL URL, or a SQLite file when it has no
 /// scheme), with one worker and a lease of 1.5 s.
 fn spawn(database: &str) -> Proc {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_coopsim"));
-    cmd.args([
-        "serve",
-        "--addr",
-        "127.0.0.1:0",
-        "--workers",
-        "1",
-        "--lease-ms",
-        "1500",
-    ]);
-    if database.starts_with("postgres://") {
-        cmd.args(["--database-url", database]);
+    let store = if database.starts_with("postgres://") {
+        "--database-url"
     } else {
-        cmd.args(["--db", database]);
-    }
-    let mut child = cmd
-        .env("COOPSIM_LOG", "warn")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut sent = false;
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if !sent && let Some(rest) = line.strip_prefix("coopsim serving on ") {
-                let url = rest.split_whitespace().next().unwrap().to_string();
-                tx.send(url).unwrap();
-                sent = true;
-            } else if !sent {
-                eprintln!("instance: {line}");
-            }
-        }
-    });
-    let base = rx
-        .recv_timeout(WAIT)
-        .expect("the server announces its address");
-    Proc { child, base }
+        "--db"
+    };
+    let args = ["--lease-ms", "1500", store, database];
+    let args: Vec<&OsStr> = args.iter().map(OsStr::new).collect();
+    serve(&args, &[])
 }
 
 /// The tests of this file run one at a time: each starts several servers, and timing

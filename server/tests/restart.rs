@@ -3,48 +3,21 @@
 
 mod common;
 
+use common::proc::{Proc, serve};
 use common::{WAIT, deterministic, long_run, preset_scenario, short};
 use serde_json::{Value, json};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::ffi::OsStr;
+use std::process::Command;
 use std::time::{Duration, Instant};
-
-struct Proc {
-    child: Child,
-    base: String,
-}
 
 fn spawn(db: &std::path::Path) -> Proc {
     spawn_with(db, &[], &[])
 }
 
 fn spawn_with(db: &std::path::Path, args: &[&str], env: &[(&str, &str)]) -> Proc {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_coopsim"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--workers", "1", "--db"])
-        .arg(db)
-        .args(args)
-        .envs(env.iter().copied())
-        .env("COOPSIM_LOG", "warn")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut sent = false;
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if !sent && let Some(rest) = line.strip_prefix("coopsim serving on ") {
-                let url = rest.split_whitespace().next().unwrap().to_string();
-                tx.send(url).unwrap();
-                sent = true;
-            }
-        }
-    });
-    let base = rx
-        .recv_timeout(WAIT)
-        .expect("the server announces its address");
-    Proc { child, base }
+    let mut all: Vec<&OsStr> = vec![OsStr::new("--db"), db.as_os_str()];
+    all.extend(args.iter().map(OsStr::new));
+    serve(&all, env)
 }
 
 async fn get(http: &reqwest::Client, url: String) -> Value {

@@ -5,6 +5,7 @@
 
 pub mod flaky;
 pub mod pg;
+pub mod proc;
 
 use coopsim_server::jobs::Limits;
 use coopsim_server::{ServeConfig, Server};
