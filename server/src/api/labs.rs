@@ -11,7 +11,8 @@
 //! a 404 would hide the route the page and the docs name), and the 401 says so too. The header's value is never logged (the trace
 //! layer records method, path and status only).
 
-use super::{ApiResult, AppState, LABEL_MAX, accepted, one, submit_error};
+use super::jobs::{accepted, submit_error};
+use super::{ApiResult, AppState, LABEL_MAX, one};
 use crate::jobs::{ClassSpec, JobSpec, Limits, Submission};
 use crate::labs::{self as class_labs, LabClassRequest, LabInfo, LabVariantView};
 use crate::problem::{ApiError, JsonBody};
@@ -203,7 +204,7 @@ pub(super) async fn get_variant(
 /// The JSON Schema (2020-12) of the lab format `coopsim-lab-v1`.
 #[utoipa::path(get, path = "/v1/schema/lab", tag = "labs", responses((status = 200, description = "JSON Schema 2020-12", body = Object, content_type = "application/schema+json")))]
 pub(super) async fn lab_schema() -> Response {
-    super::schema_response(super::json_schema_of::<Lab>(
+    super::catalogue::schema_response(super::catalogue::json_schema_of::<Lab>(
         "/v1/schema/lab",
         "coopsim lab format coopsim-lab-v1",
     ))
