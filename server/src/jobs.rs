@@ -36,7 +36,8 @@ pub use class::ClassSpec;
 use crate::metrics::Metrics;
 use crate::pool::SimPool;
 use crate::store::{
-    Claimed, JobRecord, JobStore, NewJob, Outcome, RowStored, Started, StoreError, queued,
+    AsyncReader, Claimed, JobRecord, JobStore, NewJob, Outcome, RowStored, Started, StoreError,
+    queued,
 };
 use crate::time::now_ms;
 use coopsim_api::{
@@ -71,8 +72,9 @@ pub struct Limits {
     /// JSON per sample; a sweep's runs are held in memory one per worker): checked at
     /// submission and again by the worker.
     pub max_run_samples: u64,
-    /// Starts of one work item: a job whose every attempt was cut short (crash,
-    /// shutdown) ends `failed` ("gave up after N attempts") instead of starting once more.
+    /// Starts of one work item: a job whose every attempt was cut short (a crash or a
+    /// lost lease; a graceful shutdown gives its work back uncharged) ends `failed`
+    /// ("gave up after N attempts") instead of starting once more.
     pub max_attempts: u32,
     /// How long a lease lives without a heartbeat [ms]: an instance that died loses its
     /// work to the others after at most this long.
@@ -218,6 +220,8 @@ pub enum ControlError {
 
 pub struct Manager {
     pub store: Arc<dyn JobStore>,
+    /// The store's async status reads, if it has them ([`JobStore::async_reader`]).
+    reader: Option<Arc<dyn AsyncReader>>,
     pub limits: Limits,
     pub metrics: Arc<Metrics>,
     /// This instance's name on the leases it holds (host, process id, start time).
@@ -299,6 +303,7 @@ impl Manager {
         let queued = store.recover()?;
         let workers = limits.workers.max(1);
         let m = Arc::new(Manager {
+            reader: store.async_reader(),
             store: store.clone(),
             metrics: Arc::new(Metrics::new(workers)),
             limits,
@@ -330,6 +335,15 @@ impl Manager {
         tokio::spawn(m.clone().dispatch());
         tokio::spawn(m.clone().heartbeat());
         Ok(m)
+    }
+
+    /// One job's record: on this runtime where the store reads asynchronously
+    /// (PostgreSQL), else on the blocking pool.
+    pub async fn get(&self, id: u64) -> Result<Option<JobRecord>, StoreError> {
+        match &self.reader {
+            Some(r) => r.get(id).await,
+            None => self.with_store(move |store| store.get(id)).await,
+        }
     }
 
     /// Runs a store call on the blocking pool (the store is synchronous).
@@ -447,7 +461,7 @@ impl Manager {
     /// (250 ms).
     pub async fn cancel(self: &Arc<Self>, id: u64) -> Result<JobRecord, ControlError> {
         let rec = self
-            .with_store(move |store| store.get(id))
+            .get(id)
             .await
             .map_err(ControlError::Store)?
             .ok_or(ControlError::NotFound)?;
@@ -459,11 +473,7 @@ impl Manager {
                     .await
                     .map_err(ControlError::Store)?;
                 if ok {
-                    let end = self
-                        .with_store(move |store| store.get(id))
-                        .await
-                        .ok()
-                        .flatten();
+                    let end = self.get(id).await.ok().flatten();
                     match end {
                         Some(rec) => self.end_job(rec),
                         None => {
@@ -491,7 +501,7 @@ impl Manager {
                 tracing::warn!(job = id, error = %e, "cancel request not stored; stopped here");
             }
         }
-        self.with_store(move |store| store.get(id))
+        self.get(id)
             .await
             .map_err(ControlError::Store)?
             .ok_or(ControlError::NotFound)
@@ -713,11 +723,11 @@ impl Manager {
             );
         }
         let max_attempts = self.limits.max_attempts;
-        let rec = match self
+        let (rec, spec) = match self
             .with_store(move |store| store.start(&item, now_ms(), max_attempts))
             .await
         {
-            Ok(Started::Running(rec)) => rec,
+            Ok(Started::Running { record, spec }) => (record, spec),
             Ok(Started::GaveUp(rec)) => {
                 tracing::warn!(job = id, attempts = rec.attempts, "job given up");
                 self.end_job(rec);
@@ -751,7 +761,7 @@ impl Manager {
             attempt = item.attempts,
             "work item started"
         );
-        match serde_json::from_str::<JobSpec>(&rec.spec) {
+        match serde_json::from_str::<JobSpec>(&spec) {
             Ok(JobSpec::Run { scenario }) => {
                 tracing::info!(job = id, attempt = rec.attempts, "job started");
                 let started = Instant::now();
@@ -841,14 +851,7 @@ impl Manager {
             }
             Ok(false) => {
                 // Deleted, or ended by another instance (its heartbeat ends the streams).
-                if !live.running_here()
-                    && self
-                        .with_store(move |store| store.get(id))
-                        .await
-                        .ok()
-                        .flatten()
-                        .is_none()
-                {
+                if !live.running_here() && self.get(id).await.ok().flatten().is_none() {
                     lock(&self.live).remove(&id);
                 }
             }

@@ -181,7 +181,8 @@ struct ServeArgs {
     #[arg(long, env = "COOPSIM_MAX_RUN_SAMPLES", default_value_t = 100_000)]
     max_run_samples: u64,
     /// Starts allowed per job: a job whose every attempt was cut short (a crash or a
-    /// shutdown during the run) ends failed ("gave up after N attempts").
+    /// lost lease during the run; a graceful stop is not counted) ends failed ("gave
+    /// up after N attempts").
     #[arg(long, env = "COOPSIM_MAX_ATTEMPTS", default_value_t = 3)]
     max_attempts: u32,
     /// An origin (scheme://host[:port]) whose pages may call the API, besides this

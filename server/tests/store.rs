@@ -72,7 +72,7 @@ fn claim(s: &dyn JobStore, owner: &str, now: i64) -> Option<Claimed> {
 
 fn started(s: &dyn JobStore, item: &Claimed, max: u32) -> coopsim_server::store::JobRecord {
     match s.start(item, 10, max).unwrap() {
-        Started::Running(r) => r,
+        Started::Running { record, .. } => record,
         other => panic!("not started: {other:?}"),
     }
 }
@@ -383,6 +383,41 @@ fn release(db: Db) {
     assert_eq!((again.index, again.attempts), (0, 2));
 }
 
+/// Starts given back by a shutdown are not charged against `max_attempts`: after
+/// three graceful stops the item still starts (it failed on `gave_up` before schema 3),
+/// and a crash after them is charged again.
+fn released_starts_are_not_charged(db: Db) {
+    let s = db.store();
+    let a = s.insert(&run_job(), 1).unwrap();
+    for stop in 1..=3 {
+        let it = claim(&*s, "A", stop).unwrap();
+        assert_eq!((it.attempts, it.released), (stop as u32, stop as u32 - 1));
+        started(&*s, &it, 2);
+        s.release(&it, "A").unwrap();
+    }
+    let it = claim(&*s, "A", 10).unwrap();
+    assert_eq!((it.attempts, it.charged_before()), (4, 0));
+    let rec = started(&*s, &it, 2);
+    assert_eq!((rec.status, rec.attempts), (JobStatus::Running, 4));
+    // Two crashes (lost leases) after the stops: the third charged start gives up.
+    let mut now = 10 + LEASE + 1;
+    let it = claim(&*s, "B", now).unwrap();
+    started(&*s, &it, 2);
+    now += LEASE + 1;
+    let it = claim(&*s, "C", now).unwrap();
+    let Started::GaveUp(rec) = s.start(&it, now, 2).unwrap() else {
+        panic!("a third charged start ran");
+    };
+    assert_eq!(rec.id, a.id);
+    assert!(
+        rec.error
+            .unwrap()
+            .message
+            .starts_with("gave up after 2 attempts"),
+        "two charged starts"
+    );
+}
+
 /// After a crash (the store dropped with work leased) and a restart, the work runs
 /// again: SQLite re-queues it at start (one instance), PostgreSQL once the dead
 /// instance's lease has expired; finished results survive.
@@ -472,6 +507,7 @@ both!(
     delete,
     sweep_items_and_rows,
     attempts_are_capped,
+    released_starts_are_not_charged,
     release,
     prune,
     concurrent_claims_take_each_item_once,

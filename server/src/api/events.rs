@@ -92,7 +92,7 @@ pub(super) async fn job_events(
                             if rx.is_none() {
                                 rx = m.follow(id);
                             }
-                            let rec = m.with_store(move |store| store.get(id)).await.ok()?;
+                            let rec = m.get(id).await.ok()?;
                             let Some(rec) = rec else {
                                 return None; // deleted
                             };

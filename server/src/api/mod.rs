@@ -146,10 +146,10 @@ fn parse_id(s: &str) -> ApiResult<u64> {
         })
 }
 
-/// One job by id, read on the blocking pool (the reader pool of the store means it
-/// does not wait behind a large result being read).
+/// One job by id ([`Manager::get`]: never blocking the executor, nor behind a large result
+/// being read: SQLite's reader pool, PostgreSQL's connection pool).
 async fn load(m: &Arc<Manager>, id: u64) -> ApiResult<JobRecord> {
-    m.with_store(move |store| store.get(id))
+    m.get(id)
         .await?
         .ok_or_else(|| ApiError::not_found(format!("no job {id}")))
 }

@@ -22,6 +22,8 @@ pub use postgres::PgStore;
 pub use sqlite::SqliteStore;
 
 use coopsim_api::{JobError, JobKind, JobStatus, Progress};
+use std::future::Future;
+use std::pin::Pin;
 use std::sync::Arc;
 
 /// A storage failure (I/O, a corrupt file, a full disk, the database unreachable).
@@ -63,7 +65,8 @@ impl NewJob {
     }
 }
 
-/// A stored job, without its (possibly large) result.
+/// A stored job, without its (possibly large) spec and result: what the status routes
+/// read (the spec is read only to start the job, [`Started::Running`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobRecord {
     pub id: u64,
@@ -71,7 +74,6 @@ pub struct JobRecord {
     pub status: JobStatus,
     pub label: Option<String>,
     pub name: Option<String>,
-    pub spec: String,
     pub created_ms: i64,
     pub started_ms: Option<i64>,
     pub finished_ms: Option<i64>,
@@ -109,18 +111,44 @@ pub struct Claimed {
     pub index: u32,
     /// Starts of this item, this one included.
     pub attempts: u32,
+    /// Of the earlier starts, those a shutdown gave back ([`JobStore::release`]): they
+    /// are not charged against `max_attempts` (a rolling restart of the instances must
+    /// not fail a long job; only crashes and lost leases can point at the job itself).
+    pub released: u32,
     /// The item was leased by another instance whose lease had expired.
     pub took_over: bool,
 }
+
+impl Claimed {
+    /// Earlier starts of the item charged against `max_attempts`: those cut short by a
+    /// crash or an expired lease (every start before this one but the released ones).
+    pub fn charged_before(&self) -> i64 {
+        i64::from(self.attempts) - 1 - i64::from(self.released)
+    }
+}
+
+/// The columns of a [`JobRecord`], in the order both stores' row readers take them.
+macro_rules! record_columns {
+    () => {
+        "id, kind, status, label, name, created_ms, started_ms, finished_ms, attempts, error_code, error_msg, progress"
+    };
+}
+pub(crate) use record_columns;
+
+/// The column counting an item's starts given back by a shutdown (SQLite schema
+/// version 3, PostgreSQL version 2: the same column in both).
+pub(crate) const RELEASED_COLUMN: &str =
+    "ALTER TABLE work_items ADD COLUMN released INTEGER NOT NULL DEFAULT 0;";
 
 /// What [`JobStore::start`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Started {
     /// The job is `running` (it was queued, or another item of it runs already); the
-    /// record has the new attempt count.
-    Running(JobRecord),
+    /// record has the new attempt count, `spec` is the job's spec as submitted.
+    Running { record: JobRecord, spec: String },
     /// The item had been started `max_attempts` times already, each attempt cut short (a
-    /// crash or a shutdown) before it ended: the job ended `failed` instead.
+    /// crash or an expired lease; starts given back by a shutdown are not counted)
+    /// before it ended: the job ended `failed` instead.
     GaveUp(JobRecord),
     /// The job has ended or is gone (cancelled or deleted meanwhile).
     NotQueued,
@@ -170,12 +198,28 @@ pub fn gave_up_message(attempts: i64) -> String {
         ("attempts", "that many times")
     };
     format!(
-        "gave up after {attempts} {noun}: the job was started {times} and every attempt was cut short (the server stopped or crashed) before it ended"
+        "gave up after {attempts} {noun}: the job was started {times} and every attempt was cut short (the server crashed or lost its lease) before it ended"
     )
 }
 
 /// Job persistence and coordination.
+/// A store read as a future (see [`JobStore::async_reader`]).
+pub type ReadFuture<'a, T> = Pin<Box<dyn Future<Output = StoreResult<T>> + Send + 'a>>;
+
+/// Reads that an async driver answers on the caller's runtime, without a blocking
+/// thread (PostgreSQL); the same answers as the [`JobStore`] methods of the same names.
+pub trait AsyncReader: Send + Sync + 'static {
+    fn get(&self, id: u64) -> ReadFuture<'_, Option<JobRecord>>;
+}
+
 pub trait JobStore: Send + Sync + 'static {
+    /// The status reads on the caller's async runtime, where the driver is async
+    /// (PostgreSQL: a status read is then one pool checkout and one round trip, with no
+    /// blocking thread and no second runtime in between). None (SQLite, whose driver
+    /// blocks): the caller runs the [`JobStore`] method on a blocking thread.
+    fn async_reader(&self) -> Option<Arc<dyn AsyncReader>> {
+        None
+    }
     /// Inserts a `queued` job with its work items and wakes idle instances.
     fn insert(&self, job: &NewJob, now_ms: i64) -> StoreResult<JobRecord>;
     fn get(&self, id: u64) -> StoreResult<Option<JobRecord>>;

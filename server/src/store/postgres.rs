@@ -8,8 +8,9 @@
 //! idle dispatcher at once.
 
 use super::{
-    Claimed, ClusterCounts, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome, RowStored,
-    Started, StoreError, StoreResult, gave_up_message,
+    AsyncReader, Claimed, ClusterCounts, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome,
+    RELEASED_COLUMN, ReadFuture, RowStored, Started, StoreError, StoreResult, gave_up_message,
+    record_columns,
 };
 use coopsim_api::{JobError, JobKind, JobStatus, Progress};
 use deadpool_postgres::{Manager, ManagerConfig, Pool, RecyclingMethod};
@@ -40,9 +41,10 @@ const CHANNEL: &str = "coopsim_work";
 /// The schema's versions, applied in order at start (each once, recorded in
 /// `schema_migrations`, under an advisory lock so that instances starting together do
 /// not race).
-const MIGRATIONS: &[(i64, &str)] = &[(
-    1,
-    "
+const MIGRATIONS: &[(i64, &str)] = &[
+    (
+        1,
+        "
 CREATE TABLE jobs (
     id               BIGINT GENERATED ALWAYS AS IDENTITY PRIMARY KEY,
     kind             TEXT NOT NULL,
@@ -80,14 +82,17 @@ CREATE TABLE sweep_rows (
     PRIMARY KEY (job, idx)
 );
 ",
-)];
+    ),
+    (2, RELEASED_COLUMN),
+];
 
-const COLUMNS: &str = "id, kind, status, label, name, spec, created_ms, started_ms, finished_ms, attempts, error_code, error_msg, progress";
+const COLUMNS: &str = record_columns!();
 
 /// The PostgreSQL store.
 pub struct PgStore {
     rt: Option<tokio::runtime::Runtime>,
     pool: Pool,
+    reader: Arc<PgReader>,
     wake: Arc<Notify>,
     url: String,
 }
@@ -99,20 +104,19 @@ fn bad(what: &str) -> StoreError {
 fn record(r: &Row) -> StoreResult<JobRecord> {
     let kind: String = r.try_get(1)?;
     let status: String = r.try_get(2)?;
-    let code: Option<String> = r.try_get(10)?;
-    let msg: Option<String> = r.try_get(11)?;
-    let progress: String = r.try_get(12)?;
+    let code: Option<String> = r.try_get(9)?;
+    let msg: Option<String> = r.try_get(10)?;
+    let progress: String = r.try_get(11)?;
     Ok(JobRecord {
         id: r.try_get::<_, i64>(0)? as u64,
         kind: JobKind::parse(&kind).ok_or_else(|| bad("kind"))?,
         status: JobStatus::parse(&status).ok_or_else(|| bad("status"))?,
         label: r.try_get(3)?,
         name: r.try_get(4)?,
-        spec: r.try_get(5)?,
-        created_ms: r.try_get(6)?,
-        started_ms: r.try_get(7)?,
-        finished_ms: r.try_get(8)?,
-        attempts: u32::try_from(r.try_get::<_, i32>(9)?).unwrap_or(0),
+        created_ms: r.try_get(5)?,
+        started_ms: r.try_get(6)?,
+        finished_ms: r.try_get(7)?,
+        attempts: u32::try_from(r.try_get::<_, i32>(8)?).unwrap_or(0),
         error: code.map(|code| JobError {
             code,
             message: msg.unwrap_or_default(),
@@ -145,13 +149,37 @@ async fn get_with(
     c: &impl deadpool_postgres::GenericClient,
     id: u64,
 ) -> StoreResult<Option<JobRecord>> {
-    let row = c
-        .query_opt(
-            &format!("SELECT {COLUMNS} FROM jobs WHERE id = $1"),
-            &[&key(id)],
-        )
+    // Prepared once per connection (deadpool's statement cache): one round trip per
+    // status read instead of two (parse + describe, then execute).
+    let stmt = c
+        .prepare_cached(concat!(
+            "SELECT ",
+            record_columns!(),
+            " FROM jobs WHERE id = $1"
+        ))
         .await?;
+    let row = c.query_opt(&stmt, &[&key(id)]).await?;
     row.as_ref().map(record).transpose()
+}
+
+/// Connections kept for the status reads of [`PgReader`].
+const READER_POOL: usize = 8;
+
+/// The status reads on the caller's runtime, with a pool of their own: its connections
+/// are opened by the first reads, so the server's runtime drives them, and a read
+/// crosses no other thread on its way to the database and back (through the store's
+/// runtime it took 3-4 wake-ups, each a wait for a time slice on a busy machine).
+struct PgReader {
+    pool: Pool,
+}
+
+impl AsyncReader for PgReader {
+    fn get(&self, id: u64) -> ReadFuture<'_, Option<JobRecord>> {
+        Box::pin(async move {
+            let c = self.pool.get().await?;
+            get_with(&c, id).await
+        })
+    }
 }
 
 impl PgStore {
@@ -168,25 +196,32 @@ impl PgStore {
         let config: tokio_postgres::Config = url
             .parse()
             .map_err(|e| StoreError(format!("bad database URL: {e}")))?;
-        let manager = Manager::from_config(
-            config.clone(),
-            NoTls,
-            ManagerConfig {
-                recycling_method: RecyclingMethod::Fast,
-            },
-        );
-        let pool = Pool::builder(manager)
-            .max_size(pool_size.max(2))
-            .runtime(deadpool_postgres::Runtime::Tokio1)
-            .wait_timeout(Some(Duration::from_secs(10)))
-            .create_timeout(Some(Duration::from_secs(5)))
-            .build()
-            .map_err(|e| StoreError(format!("postgres pool: {e}")))?;
+        let pool_of = |size: usize| {
+            let manager = Manager::from_config(
+                config.clone(),
+                NoTls,
+                ManagerConfig {
+                    recycling_method: RecyclingMethod::Fast,
+                },
+            );
+            Pool::builder(manager)
+                .max_size(size)
+                .runtime(deadpool_postgres::Runtime::Tokio1)
+                .wait_timeout(Some(Duration::from_secs(10)))
+                .create_timeout(Some(Duration::from_secs(5)))
+                .build()
+                .map_err(|e| StoreError(format!("postgres pool: {e}")))
+        };
+        let pool = pool_of(pool_size.max(2))?;
+        let reader = Arc::new(PgReader {
+            pool: pool_of(READER_POOL)?,
+        });
         let wake = Arc::new(Notify::new());
         rt.block_on(migrate(&pool))?;
         rt.spawn(listen(config, wake.clone()));
         Ok(PgStore {
             rt: Some(rt),
+            reader,
             pool,
             wake,
             url: redact(url),
@@ -329,11 +364,12 @@ impl JobStore for PgStore {
         })
     }
 
+    fn async_reader(&self) -> Option<Arc<dyn AsyncReader>> {
+        Some(self.reader.clone())
+    }
+
     fn get(&self, id: u64) -> StoreResult<Option<JobRecord>> {
-        self.block(async {
-            let c = self.pool.get().await?;
-            get_with(&c, id).await
-        })
+        self.block(self.reader.get(id))
     }
 
     fn list(
@@ -377,7 +413,7 @@ impl JobStore for PgStore {
                         FOR UPDATE OF w SKIP LOCKED)
                      UPDATE work_items w SET state = 'running', owner = $2, lease_until = $3, attempts = w.attempts + 1
                      FROM c WHERE w.job = c.job AND w.idx = c.idx
-                     RETURNING w.job, w.idx, w.attempts, c.state",
+                     RETURNING w.job, w.idx, w.attempts, c.state, w.released",
                     &[&now_ms, &owner, &(now_ms + lease_ms)],
                 )
                 .await?;
@@ -389,6 +425,7 @@ impl JobStore for PgStore {
                 job: row.try_get::<_, i64>(0)? as u64,
                 index: u32::try_from(row.try_get::<_, i32>(1)?).unwrap_or(0),
                 attempts: u32::try_from(row.try_get::<_, i32>(2)?).unwrap_or(0),
+                released: u32::try_from(row.try_get::<_, i32>(4)?).unwrap_or(0),
                 took_over: state == "running",
             }))
         })
@@ -404,7 +441,7 @@ impl JobStore for PgStore {
                 .await?
                 .map(|r| r.try_get(0))
                 .transpose()?;
-            let before = i64::from(item.attempts) - 1;
+            let before = item.charged_before();
             let started = match status.as_deref() {
                 Some("queued") | Some("running") => {
                     if before < i64::from(max_attempts) {
@@ -435,10 +472,18 @@ impl JobStore for PgStore {
                 _ => None,
             };
             let rec = get_with(&tx, item.job).await?;
+            let spec = match started {
+                Some(true) => Some(
+                    tx.query_one("SELECT spec FROM jobs WHERE id = $1", &[&id])
+                        .await?
+                        .try_get::<_, String>(0)?,
+                ),
+                _ => None,
+            };
             tx.commit().await?;
-            Ok(match (started, rec) {
-                (Some(true), Some(rec)) => Started::Running(rec),
-                (Some(false), Some(rec)) => Started::GaveUp(rec),
+            Ok(match (started, rec, spec) {
+                (Some(true), Some(record), Some(spec)) => Started::Running { record, spec },
+                (Some(false), Some(rec), _) => Started::GaveUp(rec),
                 _ => Started::NotQueued,
             })
         })
@@ -612,7 +657,7 @@ impl JobStore for PgStore {
             tx.execute("SELECT 1 FROM jobs WHERE id = $1 FOR UPDATE", &[&id])
                 .await?;
             tx.execute(
-                "UPDATE work_items SET state = 'queued', owner = NULL, lease_until = NULL
+                "UPDATE work_items SET state = 'queued', owner = NULL, lease_until = NULL, released = released + 1
                  WHERE job = $1 AND idx = $2 AND owner = $3 AND state = 'running'",
                 &[&id, &int(item.index), &owner],
             )
@@ -807,13 +852,14 @@ impl JobStore for PgStore {
                 .query_one("SELECT MAX(version) FROM schema_migrations", &[])
                 .await?
                 .try_get(0)?;
-            let status = self.pool.status();
+            let (status, reads) = (self.pool.status(), self.reader.pool.status());
             Ok(serde_json::json!({
                 "kind": "postgres",
                 "version": version,
                 "schema_version": schema,
                 "url": self.url,
                 "pool": {"size": status.size, "available": status.available, "max": status.max_size},
+                "status_read_pool": {"size": reads.size, "available": reads.available, "max": reads.max_size},
             }))
         })
     }

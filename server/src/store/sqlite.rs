@@ -1,8 +1,8 @@
 //! The embedded SQLite store: one file, one instance (the default of `coopsim serve`).
 
 use super::{
-    Claimed, ClusterCounts, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome, RowStored,
-    Started, StoreError, StoreResult, gave_up_message,
+    Claimed, ClusterCounts, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome,
+    RELEASED_COLUMN, RowStored, Started, StoreError, StoreResult, gave_up_message, record_columns,
 };
 use coopsim_api::{JobError, JobKind, JobStatus, Progress};
 use rusqlite::{Connection, OptionalExtension, Transaction, params};
@@ -90,9 +90,10 @@ FROM jobs j JOIN n ON n.i < (CASE WHEN j.kind = 'sweep'
 WHERE j.status IN ('queued', 'running');
 ",
     ),
+    (3, RELEASED_COLUMN),
 ];
 
-const COLUMNS: &str = "id, kind, status, label, name, spec, created_ms, started_ms, finished_ms, attempts, error_code, error_msg, progress";
+const COLUMNS: &str = record_columns!();
 
 fn open(path: &Path) -> StoreResult<Connection> {
     let c = Connection::open(path)?;
@@ -128,9 +129,9 @@ fn migrate(c: &mut Connection) -> StoreResult<()> {
 fn row_to_record(r: &rusqlite::Row) -> rusqlite::Result<JobRecord> {
     let kind: String = r.get(1)?;
     let status: String = r.get(2)?;
-    let code: Option<String> = r.get(10)?;
-    let msg: Option<String> = r.get(11)?;
-    let progress: String = r.get(12)?;
+    let code: Option<String> = r.get(9)?;
+    let msg: Option<String> = r.get(10)?;
+    let progress: String = r.get(11)?;
     let bad = |what: &str, v: &str| {
         rusqlite::Error::FromSqlConversionFailure(
             0,
@@ -144,11 +145,10 @@ fn row_to_record(r: &rusqlite::Row) -> rusqlite::Result<JobRecord> {
         status: JobStatus::parse(&status).ok_or_else(|| bad("status", &status))?,
         label: r.get(3)?,
         name: r.get(4)?,
-        spec: r.get(5)?,
-        created_ms: r.get(6)?,
-        started_ms: r.get(7)?,
-        finished_ms: r.get(8)?,
-        attempts: u32::try_from(r.get::<_, i64>(9)?).unwrap_or(u32::MAX),
+        created_ms: r.get(5)?,
+        started_ms: r.get(6)?,
+        finished_ms: r.get(7)?,
+        attempts: u32::try_from(r.get::<_, i64>(8)?).unwrap_or(u32::MAX),
         error: code.map(|code| JobError {
             code,
             message: msg.unwrap_or_default(),
@@ -206,12 +206,15 @@ impl SqliteStore {
         out
     }
 
+    /// One job's record. The statement is prepared once per connection and cached:
+    /// parsing it again took a third of a status request's instructions (callgrind).
     fn get_with(c: &Connection, id: u64) -> StoreResult<Option<JobRecord>> {
-        Ok(c.query_row(
-            &format!("SELECT {COLUMNS} FROM jobs WHERE id = ?1"),
-            params![key(id)],
-            row_to_record,
-        )
+        Ok(c.prepare_cached(concat!(
+            "SELECT ",
+            record_columns!(),
+            " FROM jobs WHERE id = ?1"
+        ))?
+        .query_row(params![key(id)], row_to_record)
         .optional()?)
     }
 }
@@ -285,17 +288,18 @@ impl JobStore for SqliteStore {
         let Some((job, index, state)) = found else {
             return Ok(None);
         };
-        let attempts: i64 = tx.query_row(
+        let (attempts, released): (i64, i64) = tx.query_row(
             "UPDATE work_items SET state = 'running', owner = ?3, lease_until = ?4, attempts = attempts + 1
-             WHERE job = ?1 AND idx = ?2 RETURNING attempts",
+             WHERE job = ?1 AND idx = ?2 RETURNING attempts, released",
             params![job, index, owner, now_ms + lease_ms],
-            |r| r.get(0),
+            |r| Ok((r.get(0)?, r.get(1)?)),
         )?;
         tx.commit()?;
         Ok(Some(Claimed {
             job: job as u64,
             index,
             attempts: u32::try_from(attempts).unwrap_or(u32::MAX),
+            released: u32::try_from(released).unwrap_or(0),
             took_over: state == "running",
         }))
     }
@@ -313,7 +317,7 @@ impl JobStore for SqliteStore {
             .optional()?;
         let started = match status.as_deref() {
             Some("queued") | Some("running") => {
-                let before = i64::from(item.attempts) - 1;
+                let before = item.charged_before();
                 if before < i64::from(max_attempts) {
                     tx.execute(
                         "UPDATE jobs SET started_ms = CASE WHEN status = 'queued' THEN ?2 ELSE started_ms END,
@@ -333,10 +337,18 @@ impl JobStore for SqliteStore {
             _ => None,
         };
         let rec = Self::get_with(&tx, id)?;
+        let spec = match started {
+            Some(true) => Some(tx.query_row(
+                "SELECT spec FROM jobs WHERE id = ?1",
+                params![key(id)],
+                |r| r.get::<_, String>(0),
+            )?),
+            _ => None,
+        };
         tx.commit()?;
-        Ok(match (started, rec) {
-            (Some(true), Some(rec)) => Started::Running(rec),
-            (Some(false), Some(rec)) => Started::GaveUp(rec),
+        Ok(match (started, rec, spec) {
+            (Some(true), Some(record), Some(spec)) => Started::Running { record, spec },
+            (Some(false), Some(rec), _) => Started::GaveUp(rec),
             _ => Started::NotQueued,
         })
     }
@@ -461,7 +473,8 @@ impl JobStore for SqliteStore {
         let mut c = self.w();
         let tx = c.transaction()?;
         tx.execute(
-            "UPDATE work_items SET state = 'queued', owner = NULL, lease_until = NULL WHERE job = ?1 AND idx = ?2 AND owner = ?3 AND state = 'running'",
+            "UPDATE work_items SET state = 'queued', owner = NULL, lease_until = NULL, released = released + 1
+             WHERE job = ?1 AND idx = ?2 AND owner = ?3 AND state = 'running'",
             params![key(item.job), item.index, owner],
         )?;
         tx.execute(
@@ -636,7 +649,8 @@ mod tests {
     use super::*;
 
     /// A database of the release before work items (schema version 1, no table of
-    /// versions) opens with its queued jobs runnable and its stored sweep rows kept.
+    /// versions) opens with its queued jobs runnable and its stored sweep rows kept, at
+    /// the latest version (3: starts given back by a shutdown, none yet).
     #[test]
     fn a_version_1_database_is_migrated() {
         let dir = tempfile::tempdir().unwrap();
@@ -656,11 +670,11 @@ mod tests {
             .unwrap();
         }
         let s = SqliteStore::open(&path).unwrap();
-        assert_eq!(s.describe().unwrap()["schema_version"], 2);
+        assert_eq!(s.describe().unwrap()["schema_version"], 3);
         assert_eq!(s.recover().unwrap(), 1);
         let a = s.claim("me", 0, 1000).unwrap().unwrap();
         let b = s.claim("me", 0, 1000).unwrap().unwrap();
-        assert_eq!((a.index, b.index, a.attempts), (0, 2, 2));
+        assert_eq!((a.index, b.index, a.attempts, a.released), (0, 2, 2, 0));
         assert_eq!(s.claim("me", 0, 1000).unwrap(), None, "run 1 is done");
         drop(s);
         // Opening again applies nothing twice.
