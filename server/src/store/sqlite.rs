@@ -95,6 +95,26 @@ WHERE j.status IN ('queued', 'running');
 
 const COLUMNS: &str = record_columns!();
 
+/// The oldest claimable work item: queued, or running under an expired lease, of a job
+/// that has not ended and is not being cancelled. Two index-ordered searches of
+/// `work_items_open` (state, job, idx), each stopping at its first row, and the smaller
+/// of the two: one query with `state = 'queued' OR (...)` collected and sorted every
+/// open item at every claim, quadratic over a sweep (2.5 ms a claim at 4096 queued
+/// items, against 9 µs).
+const CLAIM: &str = "
+SELECT job, idx, state FROM (
+    SELECT * FROM (
+        SELECT w.job, w.idx, w.state FROM work_items w JOIN jobs j ON j.id = w.job
+        WHERE w.state = 'queued' AND j.status IN ('queued', 'running') AND j.cancel_requested = 0
+        ORDER BY w.job, w.idx LIMIT 1)
+    UNION ALL
+    SELECT * FROM (
+        SELECT w.job, w.idx, w.state FROM work_items w JOIN jobs j ON j.id = w.job
+        WHERE w.state = 'running' AND w.lease_until < ?1
+          AND j.status IN ('queued', 'running') AND j.cancel_requested = 0
+        ORDER BY w.job, w.idx LIMIT 1))
+ORDER BY job, idx LIMIT 1";
+
 fn open(path: &Path) -> StoreResult<Connection> {
     let c = Connection::open(path)?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
@@ -276,24 +296,20 @@ impl JobStore for SqliteStore {
         let mut c = self.w();
         let tx = c.transaction()?;
         let found: Option<(i64, u32, String)> = tx
-            .query_row(
-                "SELECT w.job, w.idx, w.state FROM work_items w JOIN jobs j ON j.id = w.job
-                 WHERE j.status IN ('queued', 'running') AND j.cancel_requested = 0
-                   AND (w.state = 'queued' OR (w.state = 'running' AND w.lease_until < ?1))
-                 ORDER BY w.job, w.idx LIMIT 1",
-                params![now_ms],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
-            )
+            .prepare_cached(CLAIM)?
+            .query_row(params![now_ms], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
             .optional()?;
         let Some((job, index, state)) = found else {
             return Ok(None);
         };
-        let (attempts, released): (i64, i64) = tx.query_row(
-            "UPDATE work_items SET state = 'running', owner = ?3, lease_until = ?4, attempts = attempts + 1
-             WHERE job = ?1 AND idx = ?2 RETURNING attempts, released",
-            params![job, index, owner, now_ms + lease_ms],
-            |r| Ok((r.get(0)?, r.get(1)?)),
-        )?;
+        let (attempts, released): (i64, i64) = tx
+            .prepare_cached(
+                "UPDATE work_items SET state = 'running', owner = ?3, lease_until = ?4, attempts = attempts + 1
+                 WHERE job = ?1 AND idx = ?2 RETURNING attempts, released",
+            )?
+            .query_row(params![job, index, owner, now_ms + lease_ms], |r| {
+                Ok((r.get(0)?, r.get(1)?))
+            })?;
         tx.commit()?;
         Ok(Some(Claimed {
             job: job as u64,
@@ -679,5 +695,42 @@ mod tests {
         drop(s);
         // Opening again applies nothing twice.
         assert!(SqliteStore::open(&path).is_ok());
+    }
+
+    /// SQLite virtual-machine steps of one claim search among 4096 queued items, once
+    /// the search's statement is prepared: a claim reads its item and stops, whatever
+    /// the number of open items.
+    const CLAIM_STEPS_MAX: i32 = 400;
+
+    /// A claim does not visit every open item (it did: the search collected and
+    /// sorted all of them, so a 4096-run sweep cost 4096 × 4096 item visits). Counted
+    /// in SQLite's VM steps, which do not depend on the machine's speed.
+    #[test]
+    fn a_claim_reads_one_item_not_every_open_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(&dir.path().join("claims.db")).unwrap();
+        let progress = Progress {
+            runs_total: 4096,
+            ..Progress::default()
+        };
+        let job = NewJob {
+            kind: JobKind::Sweep,
+            label: None,
+            name: None,
+            spec: "{}".into(),
+            progress,
+        };
+        let id = s.insert(&job, 1).unwrap().id;
+        let c = s.w();
+        let mut stmt = c.prepare(CLAIM).unwrap();
+        let first: (i64, u32) = stmt
+            .query_row(params![0], |r| Ok((r.get(0)?, r.get(1)?)))
+            .unwrap();
+        assert_eq!(first, (id as i64, 0));
+        let steps = stmt.get_status(rusqlite::StatementStatus::VmStep);
+        assert!(
+            steps <= CLAIM_STEPS_MAX,
+            "{steps} VM steps for one claim among 4096 queued items"
+        );
     }
 }
