@@ -11,7 +11,7 @@ use coopsim_sim::dynamics::chain::{ChainData, ChainFactor, update_dynamics, upda
 use coopsim_sim::dynamics::cholesky::Cholesky;
 use coopsim_sim::dynamics::spatial::*;
 use coopsim_sim::presets::preset;
-use coopsim_sim::sim::closed_loop::{State, evaluate};
+use coopsim_sim::sim::closed_loop::{Evaluation, State, evaluate_into};
 use divan::black_box;
 
 fn main() {
@@ -48,16 +48,19 @@ fn closed_loop_evaluation(bencher: divan::Bencher, pair: &str) {
     let (sim, x) = setup(pair);
     let mut data = ChainData::default();
     let cstate = sim.initial_controller_state(&mut data);
+    let mut out = Evaluation::default();
     bencher.bench_local(|| {
-        evaluate(
+        evaluate_into(
             &sim.model,
             &sim.controller,
             &cstate,
             black_box(&x),
             0.0,
             &mut data,
+            &mut out,
         )
-        .unwrap()
+        .unwrap();
+        black_box(&out);
     });
 }
 

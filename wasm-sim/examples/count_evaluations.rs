@@ -13,7 +13,7 @@
 use coopsim_sim::Simulation;
 use coopsim_sim::dynamics::chain::ChainData;
 use coopsim_sim::presets::preset;
-use coopsim_sim::sim::closed_loop::evaluate;
+use coopsim_sim::sim::closed_loop::{Evaluation, evaluate_into};
 use std::hint::black_box;
 
 fn main() -> Result<(), String> {
@@ -40,14 +40,16 @@ fn main() -> Result<(), String> {
             .map_err(|e| e.to_string())?;
     }
     let mut sum = 0.0;
+    let mut e = Evaluation::default();
     for _ in 0..n {
-        let e = evaluate(
+        evaluate_into(
             &sim.model,
             &sim.controller,
             &cstate,
             black_box(&x),
             0.0,
             &mut data,
+            &mut e,
         )
         .map_err(|e| e.to_string())?;
         sum += black_box(&e).h_int[0];

@@ -113,7 +113,7 @@ impl ControllerState {
 }
 
 /// The task-space part of the control action at one state.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ControlAction {
     /// tau without the force-feedback term [N m, N], stacked.
     pub tau: ChainVec,
@@ -184,17 +184,31 @@ impl Controller {
         qd: &ChainVec,
         state: &ControllerState,
     ) -> ControlAction {
-        let q = self.signed_quats(data, state);
-        let (e, q_err) = self.errors(data, &q);
-        let tau = match self.law {
+        let mut out = ControlAction::default();
+        self.action_into(model, data, qd, state, &mut out);
+        out
+    }
+
+    /// [`Self::action`] written into `out` (the hot path: no copy of the result).
+    pub fn action_into(
+        &self,
+        model: &ChainModel,
+        data: &ChainData,
+        qd: &ChainVec,
+        state: &ControllerState,
+        out: &mut ControlAction,
+    ) {
+        out.q = self.signed_quats(data, state);
+        (out.e, out.q_err) = self.errors(data, &out.q);
+        let e = &out.e;
+        out.tau = match self.law {
             ControlLaw::ZeroTorque => ChainVec::zeros(),
             ControlLaw::TaskSpace => {
-                let u = self.kp.component_mul(&e);
+                let u = self.kp.component_mul(e);
                 data.j_t(&data.grasp.filter(&self.sigma, &u)) - self.kd.component_mul(qd)
                     + self.gravity_estimate(model, data)
             }
         };
-        ControlAction { tau, e, q_err, q }
     }
 
     /// V_P + V_O of (45)-(46) with the tracked signs.

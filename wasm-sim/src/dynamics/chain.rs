@@ -17,7 +17,7 @@
 
 use crate::control::grasp::Grasp;
 use crate::dynamics::arm::*;
-use crate::dynamics::cholesky::Cholesky;
+use crate::dynamics::cholesky::{Cholesky, NotPositiveDefinite};
 use crate::dynamics::spatial::*;
 use crate::model::ArmModel;
 
@@ -210,7 +210,7 @@ pub fn update_dynamics(model: &ChainModel, qd: &ChainVec, data: &mut ChainData) 
 }
 
 /// The solved closed-chain accelerations and contact wrenches.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ChainAccel {
     /// Joint accelerations [rad/s^2, m/s^2], stacked.
     pub qdd: ChainVec,
@@ -324,27 +324,16 @@ impl ChainFactor {
         data: &Stages,
     ) -> Result<(), SingularChain> {
         let n = model.n();
+        let mut jminv_jt = [Mat6::zeros(); 2];
         for i in 0..2 {
-            self.chol_m[i].factor_n(&data.mass[i], n[i]).map_err(|e| {
-                SingularChain::MassMatrix {
-                    arm: i,
-                    joint: e.index,
-                }
-            })?;
-            // M^-1 J^T, column by column (a column of J^T is a row of J).
-            let jac = &data.kin[i].jacobian;
-            let mut cols = [[0.0; MAX_JOINTS]; 6];
-            for (c, col) in cols.iter_mut().enumerate() {
-                for r in 0..n[i] {
-                    col[r] = jac[(c, r)];
-                }
-            }
-            self.chol_m[i].solve_columns(&mut cols);
-            for (c, col) in cols.iter().enumerate() {
-                for r in 0..n[i] {
-                    self.minv_jt[i][(r, c)] = col[r];
-                }
-            }
+            let (mass, jac) = (&data.mass[i], &data.kin[i].jacobian);
+            jminv_jt[i] =
+                with_n!(n[i], N => self.update_arm::<N>(i, mass, jac, n[i])).map_err(|e| {
+                    SingularChain::MassMatrix {
+                        arm: i,
+                        joint: e.index,
+                    }
+                })?;
         }
         let obj = &model.object;
         let r_o = data.object.rot;
@@ -368,8 +357,7 @@ impl ChainFactor {
                     .copy_from(&mo_inv_ang);
             }
         }
-        for i in 0..2 {
-            let block = jac_mul_mat(&data.kin[i].jacobian, &self.minv_jt[i], n[i]);
+        for (i, block) in jminv_jt.iter().enumerate() {
             let mut view = a.fixed_view_mut::<6, 6>(6 * i, 6 * i);
             view += block;
         }
@@ -409,31 +397,72 @@ impl ChainFactor {
         Ok(())
     }
 
+    /// Arm `i`'s blocks of the factorisation, with its size `N` fixed at compile time (see
+    /// [`with_n`]): the Cholesky factor of `M_i`, `M_i^-1 J_i^T` (column by column; a column
+    /// of `J_i^T` is a row of `J_i`), and the returned `J_i M_i^-1 J_i^T`.
+    #[inline(always)]
+    fn update_arm<const N: usize>(
+        &mut self,
+        i: usize,
+        mass: &JMat,
+        jac: &Jac,
+        n: usize,
+    ) -> Result<Mat6, NotPositiveDefinite> {
+        let n = size::<N>(n);
+        self.chol_m[i].factor::<N>(mass, n)?;
+        let mut cols = [[0.0; MAX_JOINTS]; 6];
+        for (c, col) in cols.iter_mut().enumerate() {
+            for r in 0..n {
+                col[r] = jac[(c, r)];
+            }
+        }
+        for col in cols.iter_mut() {
+            self.chol_m[i].substitute::<N>(col);
+        }
+        for (c, col) in cols.iter().enumerate() {
+            for r in 0..n {
+                self.minv_jt[i][(r, c)] = col[r];
+            }
+        }
+        Ok(jac_mul_mat_k::<N>(jac, &self.minv_jt[i], n))
+    }
+
     /// Solves for accelerations and contact wrenches under joint torques `tau`.
     pub fn solve(&self, data: &ChainData, tau: &ChainVec) -> ChainAccel {
+        let mut out = ChainAccel::default();
+        self.solve_into(data, tau, &mut out);
+        out
+    }
+
+    /// [`Self::solve`] written into `out` (the hot path: no copy of the result).
+    pub fn solve_into(&self, data: &ChainData, tau: &ChainVec, out: &mut ChainAccel) {
         let [n1, n2] = data.n;
         let taus = [arm_part(tau, 0, n1), arm_part(tau, n1, n2)];
-        let y = [
-            self.chol_m[0].solve(&(taus[0] - self.passive[0])),
-            self.chol_m[1].solve(&(taus[1] - self.passive[1])),
-        ];
+        let mut y = [JVec::zeros(); 2];
         let mut rhs = self.rhs_const;
         for i in 0..2 {
+            let (jac, n) = (&data.kin[i].jacobian, data.n[i]);
+            let jy = with_n!(n, N => {
+                // y_i = M_i^-1 (tau_i - F qd - C qd - g), and J_i y_i into the right-hand side.
+                let mut x: [f64; MAX_JOINTS] = (taus[i] - self.passive[i]).into();
+                self.chol_m[i].substitute::<N>(&mut x);
+                y[i] = JVec::from(x);
+                jac_mul_k::<N>(jac, &y[i], n)
+            });
             let mut r = rhs.fixed_rows_mut::<6>(6 * i);
-            r += jac_mul(&data.kin[i].jacobian, &y[i], data.n[i]);
+            r += jy;
         }
-        let h = self.chol_a.solve(&rhs);
-        let hs = halves(&h);
-        let qdd = stack_arms(
-            &(y[0] - jact_mul(&self.minv_jt[0], &hs[0], n1)),
-            n1,
-            &(y[1] - jact_mul(&self.minv_jt[1], &hs[1], n2)),
-            n2,
-        );
-        let wh = data.grasp.w(&h);
-        let vo_dot =
+        out.h = self.chol_a.solve(&rhs);
+        let hs = halves(&out.h);
+        // qdd_i = y_i - M_i^-1 J_i^T h_i.
+        let qdd_arm: [JVec; 2] = std::array::from_fn(|i| {
+            let n = data.n[i];
+            with_n!(n, N => y[i] - jact_mul_k::<N>(&self.minv_jt[i], &hs[i], n))
+        });
+        out.qdd = stack_arms(&qdd_arm[0], n1, &qdd_arm[1], n2);
+        let wh = data.grasp.w(&out.h);
+        out.vo_dot =
             self.mo_inv_bo + vec6(&(lin(&wh) * self.mo_inv_lin), &(self.mo_inv_ang * ang(&wh)));
-        ChainAccel { qdd, vo_dot, h }
     }
 }
 

@@ -70,8 +70,10 @@ impl<const CAP: usize> Cholesky<CAP> {
         }
     }
 
+    /// [`Self::factor_n`] with the size fixed at compile time (`N`, see [`with_n`]): for
+    /// kernels that are already specialised on the arm size.
     #[inline(always)]
-    fn factor<const N: usize>(
+    pub(crate) fn factor<const N: usize>(
         &mut self,
         a: &SMatrix<f64, CAP, CAP>,
         n: usize,
@@ -111,9 +113,9 @@ impl<const CAP: usize> Cholesky<CAP> {
         self.n
     }
 
-    /// Solves `L y = b`, then `L^T x = y`, in place.
+    /// Solves `L y = b`, then `L^T x = y`, in place (`N` as in [`Self::factor`]).
     #[inline(always)]
-    fn substitute<const N: usize>(&self, b: &mut [f64; CAP]) {
+    pub(crate) fn substitute<const N: usize>(&self, b: &mut [f64; CAP]) {
         let n = size::<N>(self.n);
         for i in 0..n {
             let mut s = b[i];

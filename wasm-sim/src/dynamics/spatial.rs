@@ -85,7 +85,7 @@ pub fn jac_mul(j: &Jac, x: &JVec, n: usize) -> Vec6 {
 }
 
 #[inline(always)]
-fn jac_mul_k<const N: usize>(j: &Jac, x: &JVec, n: usize) -> Vec6 {
+pub(crate) fn jac_mul_k<const N: usize>(j: &Jac, x: &JVec, n: usize) -> Vec6 {
     let n = size::<N>(n);
     // Column form (vectorises over the rows); each entry sums in order of k.
     let mut y: Vec6 = j.fixed_view::<6, 1>(0, 0) * x[0];
@@ -102,7 +102,7 @@ pub fn jac_t_mul(j: &Jac, y: &Vec6, n: usize) -> JVec {
 }
 
 #[inline(always)]
-fn jac_t_mul_k<const N: usize>(j: &Jac, y: &Vec6, n: usize) -> JVec {
+pub(crate) fn jac_t_mul_k<const N: usize>(j: &Jac, y: &Vec6, n: usize) -> JVec {
     let n = size::<N>(n);
     let mut out = JVec::zeros();
     for c in 0..n {
@@ -122,7 +122,7 @@ pub fn jac_mul_mat(j: &Jac, b: &JacT, n: usize) -> Mat6 {
 }
 
 #[inline(always)]
-fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6 {
+pub(crate) fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6 {
     let n = size::<N>(n);
     let mut out = Mat6::zeros();
     for c in 0..6 {
@@ -142,7 +142,7 @@ pub fn jact_mul(b: &JacT, y: &Vec6, n: usize) -> JVec {
 }
 
 #[inline(always)]
-fn jact_mul_k<const N: usize>(b: &JacT, y: &Vec6, n: usize) -> JVec {
+pub(crate) fn jact_mul_k<const N: usize>(b: &JacT, y: &Vec6, n: usize) -> JVec {
     let n = size::<N>(n);
     let mut out = JVec::zeros();
     for r in 0..n {

@@ -22,7 +22,7 @@ pub struct State {
 }
 
 /// Time derivative of [`State`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Derivative {
     pub qd: ChainVec,
     pub qdd: ChainVec,
@@ -42,7 +42,7 @@ impl State {
 }
 
 /// Everything one evaluation produces.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Evaluation {
     pub accel: ChainAccel,
     /// Applied joint torques [N m, N], stacked.
@@ -114,12 +114,29 @@ pub fn evaluate(
     t: f64,
     data: &mut ChainData,
 ) -> Result<Evaluation, SimError> {
+    let mut out = Evaluation::default();
+    evaluate_into(model, ctrl, cstate, x, t, data, &mut out)?;
+    Ok(out)
+}
+
+/// [`evaluate`] written into `out` (the hot path: the integrator's stages and the
+/// benchmarks reuse one `Evaluation`, so the result is never copied). On an error `out`
+/// holds partial results.
+pub fn evaluate_into(
+    model: &ChainModel,
+    ctrl: &Controller,
+    cstate: &ControllerState,
+    x: &State,
+    t: f64,
+    data: &mut ChainData,
+    out: &mut Evaluation,
+) -> Result<(), SimError> {
     update_positions(model, &x.q, data);
     update_dynamics(model, &x.qd, data);
     update_kkt(model, &x.qd, data).map_err(|e| SimError::singular(model, e, t))?;
-    let action = ctrl.action(model, data, &x.qd, cstate);
-    let mut tau = action.tau;
-    let mut accel = data.kkt.solve(data, &tau);
+    ctrl.action_into(model, data, &x.qd, cstate, &mut out.action);
+    out.tau = out.action.tau;
+    data.kkt.solve_into(data, &out.tau, &mut out.accel);
     if let Some(ff) = &ctrl.force_feedback {
         // h_int,c (56) with h_int the current (algebraic) or last sampled measurement.
         let h_c = match ff.mode {
@@ -127,7 +144,7 @@ pub fn evaluate(
                 // h is affine in tau and J^T V x shifts h by exactly V x (W V = 0, V^+ V = I),
                 // so the loop h_int = h_int0 + h_int,c(h_int) has the exact solution
                 // h_int = h_int,d + (I + K_f)^-1 h_int0; then h_int,c follows from (56).
-                let h_int0 = data.grasp.v_pinv(&accel.h);
+                let h_int0 = data.grasp.v_pinv(&out.accel.h);
                 let h_int = ff.h_int_d + h_int0.component_div(&ff.kf.add_scalar(1.0));
                 ff.h_int_d + ff.kf.component_mul(&(ff.h_int_d - h_int))
             }
@@ -135,27 +152,29 @@ pub fn evaluate(
                 ff.h_int_d + ff.kf.component_mul(&(ff.h_int_d - cstate.h_int_meas))
             }
         };
-        tau += data.j_t(&data.grasp.v(&h_c));
-        accel = data.kkt.solve(data, &tau);
+        out.tau += data.j_t(&data.grasp.v(&h_c));
+        data.kkt.solve_into(data, &out.tau, &mut out.accel);
     }
-    let mut saturated = false;
+    out.saturated = false;
     if let Some(limit) = &ctrl.saturation {
+        let tau = &mut out.tau;
         for k in 0..model.dofs() {
             if tau[k].abs() > limit[k] {
                 tau[k] = tau[k].clamp(-limit[k], limit[k]);
-                saturated = true;
+                out.saturated = true;
             }
         }
-        if saturated {
-            accel = data.kkt.solve(data, &tau);
+        if out.saturated {
+            data.kkt.solve_into(data, &out.tau, &mut out.accel);
         }
     }
-    let h_int = data.grasp.v_pinv(&accel.h);
+    let (tau, accel) = (&out.tau, &out.accel);
+    out.h_int = data.grasp.v_pinv(&accel.h);
     let friction = model.friction();
     let qd = &x.qd;
     let nt = model.dofs();
-    let power = Vector3::new(
-        dot_n(qd, &tau, nt),
+    out.derivative.power = Vector3::new(
+        dot_n(qd, tau, nt),
         dot_n(qd, &ctrl.kd.component_mul(qd), nt),
         dot_n(qd, &friction.component_mul(qd), nt),
     );
@@ -172,18 +191,9 @@ pub fn evaluate(
             what: what.into(),
         });
     }
-    Ok(Evaluation {
-        accel,
-        tau,
-        action,
-        h_int,
-        saturated,
-        derivative: Derivative {
-            qd: *qd,
-            qdd: accel.qdd,
-            power,
-        },
-    })
+    out.derivative.qd = *qd;
+    out.derivative.qdd = accel.qdd;
+    Ok(())
 }
 
 /// One step of a fixed-step integrator from `x` with `k1 = f(x)` already evaluated.

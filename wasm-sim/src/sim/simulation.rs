@@ -79,8 +79,18 @@ impl Simulation {
         t: f64,
         data: &mut ChainData,
     ) -> Result<State, SimError> {
+        let mut stage = Evaluation::default();
         let mut next = integrate_step(self.integrator, x, &eval.derivative, self.dt, |xs| {
-            evaluate(&self.model, &self.controller, cstate, xs, t, data).map(|e| e.derivative)
+            evaluate_into(
+                &self.model,
+                &self.controller,
+                cstate,
+                xs,
+                t,
+                data,
+                &mut stage,
+            )?;
+            Ok(stage.derivative)
         })?;
         if self.model.stabilization.projection {
             project(&self.model, &mut next.q, &mut next.qd, data).map_err(|_| {
