@@ -3,10 +3,52 @@
 //! Schur complement of the closed-chain KKT system. nalgebra's generic one is about three
 //! times slower at these sizes, mostly in the multi-right-hand-side solve.
 //!
-//! The kernels are specialised for the common sizes through [`with_n`].
+//! The kernels are specialised for the common sizes through [`with_n`]. At a size fixed
+//! at compile time, the column (factor) and row (substitution) steps are written out one
+//! by one ([`steps`]), so that the triangular inner loops, `0..j` for step `j`, have
+//! constant trip counts and unroll; the arithmetic and its order are those of the loops.
 
 use crate::dynamics::spatial::{size, with_n};
 use nalgebra::{SMatrix, SVector};
+
+/// The largest size whose steps [`steps`] writes out (the 12 x 12 Schur complement).
+const MAX_UNROLLED: usize = 12;
+
+/// Runs `$body` for `$j = 0, 1, ..., n - 1` in this order (`rev`: `n - 1, ..., 0`). With the
+/// size fixed at compile time (`$N > 0`, see [`with_n`]) each step is written out with a
+/// constant `$j`, so the loops inside `$body` that run to `$j` have constant trip counts
+/// and LLVM unrolls them (it does not unroll a triangular loop nest on its own); with
+/// `$N == 0` (a size known only at run time) it is the plain loop.
+macro_rules! steps {
+    ($N:ident, $n:expr, $j:ident => $body:expr) => {{
+        const { assert!($N <= MAX_UNROLLED) };
+        if $N == 0 {
+            for $j in 0..$n {
+                $body
+            }
+        } else {
+            steps!(@written $N, $j => $body; 0 1 2 3 4 5 6 7 8 9 10 11)
+        }
+    }};
+    (rev $N:ident, $n:expr, $j:ident => $body:expr) => {{
+        const { assert!($N <= MAX_UNROLLED) };
+        if $N == 0 {
+            for $j in (0..$n).rev() {
+                $body
+            }
+        } else {
+            steps!(@written $N, $j => $body; 11 10 9 8 7 6 5 4 3 2 1 0)
+        }
+    }};
+    (@written $N:ident, $j:ident => $body:expr; $($k:literal)*) => {{
+        $(
+            if $k < $N {
+                let $j: usize = $k;
+                $body
+            }
+        )*
+    }};
+}
 
 /// A pivot below this fraction of the largest diagonal entry counts as singular: the
 /// factorised matrix is then numerically rank deficient (about 1e-12 of its scale).
@@ -81,29 +123,40 @@ impl<const CAP: usize> Cholesky<CAP> {
         let n = size::<N>(n);
         debug_assert!(n <= CAP);
         self.n = n;
-        let rows = &mut self.rows;
         let scale = (0..n).fold(0.0f64, |m, i| m.max(a[(i, i)].abs()));
         let floor = PIVOT_TOLERANCE * scale;
-        for j in 0..n {
-            let mut d = a[(j, j)];
+        steps!(N, n, j => self.factor_column(a, j, n, floor)?);
+        Ok(())
+    }
+
+    /// Step `j` of [`Self::factor`]: column `j` of `L` (`j < n`), from columns `0..j`.
+    #[inline(always)]
+    fn factor_column(
+        &mut self,
+        a: &SMatrix<f64, CAP, CAP>,
+        j: usize,
+        n: usize,
+        floor: f64,
+    ) -> Result<(), NotPositiveDefinite> {
+        let rows = &mut self.rows;
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= rows[j][k] * rows[j][k];
+        }
+        // Also rejects NaN.
+        if d.is_nan() || d <= floor {
+            return Err(NotPositiveDefinite { index: j, pivot: d });
+        }
+        let djj = d.sqrt();
+        rows[j][j] = djj;
+        let inv = 1.0 / djj;
+        self.inv_diag[j] = inv;
+        for i in j + 1..n {
+            let mut s = a[(i, j)];
             for k in 0..j {
-                d -= rows[j][k] * rows[j][k];
+                s -= rows[i][k] * rows[j][k];
             }
-            // Also rejects NaN.
-            if d.is_nan() || d <= floor {
-                return Err(NotPositiveDefinite { index: j, pivot: d });
-            }
-            let djj = d.sqrt();
-            rows[j][j] = djj;
-            let inv = 1.0 / djj;
-            self.inv_diag[j] = inv;
-            for i in j + 1..n {
-                let mut s = a[(i, j)];
-                for k in 0..j {
-                    s -= rows[i][k] * rows[j][k];
-                }
-                rows[i][j] = s * inv;
-            }
+            rows[i][j] = s * inv;
         }
         Ok(())
     }
@@ -117,20 +170,20 @@ impl<const CAP: usize> Cholesky<CAP> {
     #[inline(always)]
     pub(crate) fn substitute<const N: usize>(&self, b: &mut [f64; CAP]) {
         let n = size::<N>(self.n);
-        for i in 0..n {
+        steps!(N, n, i => {
             let mut s = b[i];
             for k in 0..i {
                 s -= self.rows[i][k] * b[k];
             }
             b[i] = s * self.inv_diag[i];
-        }
-        for i in (0..n).rev() {
+        });
+        steps!(rev N, n, i => {
             let mut s = b[i];
             for k in i + 1..n {
                 s -= self.rows[k][i] * b[k];
             }
             b[i] = s * self.inv_diag[i];
-        }
+        });
     }
 
     /// `x <- A^-1 x` for each of the `M` columns `x` (first n entries of each).
