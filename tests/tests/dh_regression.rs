@@ -9,12 +9,33 @@
 //!
 //! Regenerate (only when a change of the numbers is intended and explained):
 //! `COOPSIM_BLESS=1 cargo test -p coopsim-tests --test dh_regression`.
+//!
+//! # Since issue 11: bit-identical, or within a stated round-off bound
+//! Changes of the hot path that reorder floating-point operations (issue 11) change the
+//! results in the last bits. A run passes if its series still hashes to the golden digest
+//! (bit-identical), or else if every number of its summary and of the golden sampled series
+//! (`dh_golden_series.json`: every [`SERIES_STRIDE`]-th sample and the last, written from a
+//! build whose series hashed to the golden digests, so they are the golden runs' own
+//! numbers) is within [`DH_ROUNDOFF_TOLERANCE`]. Sample counts and warnings stay exact, and
+//! so do strings, booleans and integers in the summary.
+//! Write the sampled series (only from a build that still matches the digests; checked):
+//! `COOPSIM_BLESS_SERIES=1 cargo test -p coopsim-tests --test dh_regression`.
 
 use coopsim_api::Scenario;
 use coopsim_tests::*;
 use serde_json::{Value, json};
 
 const GOLDEN: &str = "dh_golden.json";
+/// The golden runs' sampled series, as numbers (see the module documentation).
+const GOLDEN_SERIES: &str = "dh_golden_series.json";
+/// Every this many samples of a golden run (and its last) are kept in [`GOLDEN_SERIES`].
+const SERIES_STRIDE: usize = 100;
+
+/// Bound on `|new - golden| / max(|golden|, 1)` (SI units: m, rad, N, N m, J) for every
+/// number of a DH run that is not bit-identical to its golden run.
+///
+/// Zero for now: no change of the operation order has landed, every run is bit-identical.
+const DH_ROUNDOFF_TOLERANCE: f64 = 0.0;
 
 /// FNV-1a, 64 bit: a digest of text (not cryptographic; it only has to notice a change).
 fn fnv1a(text: &str) -> String {
@@ -97,6 +118,52 @@ fn scenarios() -> Vec<(String, Scenario)> {
     out
 }
 
+/// Every [`SERIES_STRIDE`]-th sample of a series, and its last.
+fn sampled(series: &Value) -> Value {
+    let a = series.as_array().unwrap();
+    Value::Array(
+        a.iter()
+            .enumerate()
+            .filter(|(k, _)| k % SERIES_STRIDE == 0 || *k + 1 == a.len())
+            .map(|(_, v)| v.clone())
+            .collect(),
+    )
+}
+
+/// Checks `new` against `golden` (same shape; strings, booleans and integers exact, other
+/// numbers within [`DH_ROUNDOFF_TOLERANCE`]); returns the largest normalised difference.
+fn compare(what: &str, new: &Value, golden: &Value) -> f64 {
+    match (new, golden) {
+        (Value::Number(a), Value::Number(b)) if b.is_f64() || a.is_f64() => {
+            let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+            let d = (a - b).abs() / b.abs().max(1.0);
+            assert!(
+                d <= DH_ROUNDOFF_TOLERANCE,
+                "{what}: {a:e} against the golden {b:e} (normalised difference {d:e} > {DH_ROUNDOFF_TOLERANCE:e})"
+            );
+            d
+        }
+        (Value::Array(a), Value::Array(b)) => {
+            assert_eq!(a.len(), b.len(), "{what}: length");
+            a.iter()
+                .zip(b)
+                .enumerate()
+                .map(|(k, (x, y))| compare(&format!("{what}[{k}]"), x, y))
+                .fold(0.0, f64::max)
+        }
+        (Value::Object(a), Value::Object(b)) => {
+            assert_eq!(a.len(), b.len(), "{what}: keys");
+            b.iter()
+                .map(|(k, y)| compare(&format!("{what}/{k}"), &a[k], y))
+                .fold(0.0, f64::max)
+        }
+        _ => {
+            assert_eq!(new, golden, "{what}");
+            0.0
+        }
+    }
+}
+
 fn record(s: &Scenario) -> Value {
     let mut r = serde_json::to_value(run(s)).unwrap();
     r["summary"]["wall_time_s"] = json!(0.0);
@@ -133,14 +200,38 @@ fn dh_results_are_unchanged_to_the_last_digit() {
     let runs = golden["runs"].as_object().unwrap();
     let scenarios = scenarios();
     assert_eq!(runs.len(), scenarios.len(), "golden runs");
+    if std::env::var_os("COOPSIM_BLESS_SERIES").is_some() {
+        let sampled_runs: serde_json::Map<String, Value> = scenarios
+            .iter()
+            .map(|(name, s)| {
+                let g = &runs[name];
+                let r = record(s);
+                let series = project(&r["series"], &Value::Array(vec![g["sample_shape"].clone()]));
+                assert_eq!(
+                    fnv1a(&serde_json::to_string(&series).unwrap()),
+                    g["series_fnv1a"].as_str().unwrap(),
+                    "{name}: the sampled series must come from a build that matches the golden digests"
+                );
+                (name.clone(), sampled(&series))
+            })
+            .collect();
+        let text = serde_json::to_string(&json!({
+            "source": format!("every {SERIES_STRIDE}th sample and the last of the runs of {GOLDEN}, from a build whose series hashed to its digests; see tests/tests/dh_regression.rs"),
+            "stride": SERIES_STRIDE,
+            "runs": sampled_runs,
+        }))
+        .unwrap();
+        std::fs::write(fixture_path(GOLDEN_SERIES), text + "\n").unwrap();
+        return;
+    }
+    let golden_series = fixture_json(GOLDEN_SERIES);
+    assert_eq!(golden_series["stride"].as_u64(), Some(SERIES_STRIDE as u64));
+    let mut identical = Vec::new();
+    let mut worst = (0.0f64, String::new());
     for (name, s) in scenarios {
         let g = &runs[&name];
         let r = record(&s);
-        assert_eq!(
-            project(&r["summary"], &g["summary"]),
-            g["summary"],
-            "{name}: summary changed"
-        );
+        let summary = project(&r["summary"], &g["summary"]);
         // Joint-range warnings are new (limits are now reported): the rest are unchanged.
         let warnings: Vec<&Value> = r["warnings"]
             .as_array()
@@ -156,10 +247,22 @@ fn dh_results_are_unchanged_to_the_last_digit() {
             g["samples"].as_u64().unwrap(),
             "{name}: sample count"
         );
-        assert_eq!(
-            fnv1a(&serde_json::to_string(&series).unwrap()),
-            g["series_fnv1a"].as_str().unwrap(),
-            "{name}: series changed"
-        );
+        if fnv1a(&serde_json::to_string(&series).unwrap()) == g["series_fnv1a"].as_str().unwrap() {
+            assert_eq!(summary, g["summary"], "{name}: summary changed");
+            identical.push(name);
+            continue;
+        }
+        let d = compare(&format!("{name}: summary"), &summary, &g["summary"]).max(compare(
+            &format!("{name}: series"),
+            &sampled(&series),
+            &golden_series["runs"][&name],
+        ));
+        if d >= worst.0 {
+            worst = (d, name);
+        }
     }
+    println!(
+        "bit-identical to the golden runs: {identical:?}; the others within {DH_ROUNDOFF_TOLERANCE:e}, largest normalised difference {:e} ({})",
+        worst.0, worst.1
+    );
 }
