@@ -16,7 +16,8 @@
 //! (bit-identical), or else if every number of its summary and of the golden sampled series
 //! (`dh_golden_series.json`: every [`SERIES_STRIDE`]-th sample and the last, written from a
 //! build whose series hashed to the golden digests, so they are the golden runs' own
-//! numbers) is within [`DH_ROUNDOFF_TOLERANCE`]. Sample counts and warnings stay exact, and
+//! numbers) is within [`DH_ROUNDOFF_TOLERANCE`] ([`DH_UNSTABLE_LOOP_TOLERANCE`] for the
+//! one run whose force loop diverges by design). Sample counts and warnings stay exact, and
 //! so do strings, booleans and integers in the summary.
 //! Write the sampled series (only from a build that still matches the digests; checked):
 //! `COOPSIM_BLESS_SERIES=1 cargo test -p coopsim-tests --test dh_regression`.
@@ -31,11 +32,33 @@ const GOLDEN_SERIES: &str = "dh_golden_series.json";
 /// Every this many samples of a golden run (and its last) are kept in [`GOLDEN_SERIES`].
 const SERIES_STRIDE: usize = 100;
 
-/// Bound on `|new - golden| / max(|golden|, 1)` (SI units: m, rad, N, N m, J) for every
-/// number of a DH run that is not bit-identical to its golden run.
+/// Bound on `|new - golden| / max(|golden|, 1)` (SI units: m, rad, N, N m, J, s) for
+/// every number of a DH run that is not bit-identical to its golden run.
 ///
-/// Zero for now: no change of the operation order has landed, every run is bit-identical.
-const DH_ROUNDOFF_TOLERANCE: f64 = 0.0;
+/// What changes the bits (issue 11): the CRBA in Plücker form (`M(q)` summed in another
+/// order). Each evaluation then differs by round-off, about 1e-16 relative.
+/// Why that stays bounded: every golden run but [`UNSTABLE_LOOP_RUN`] is a regulated
+/// closed loop, exponentially stable about its equilibrium (the Lyapunov function
+/// (44)-(46) decreases, SPEC §7), so a perturbation of the accelerations is damped rather
+/// than amplified and the differences stay at round-off times a modest factor (the escape
+/// from {-1, 0} in `unstable_equilibrium` starts a finite distance from that equilibrium,
+/// not from round-off, and then converges like the others). Measured:
+/// at most 4.0e-13 (the saturated inline DH robot; the presets 0.6-1.8e-13); the bound is
+/// 100 times that, for other platforms' libm and later reorderings of the same kind.
+const DH_ROUNDOFF_TOLERANCE: f64 = 4e-11;
+
+/// The golden run whose sampled internal-force loop is unstable by design (K_f = 1.01,
+/// per-period multiplier -1.01).
+const UNSTABLE_LOOP_RUN: &str = "preset force_feedback_sampled_unstable";
+
+/// [`DH_ROUNDOFF_TOLERANCE`] for [`UNSTABLE_LOOP_RUN`]. Its internal wrench grows by 1.01
+/// per control period to about 2.5e5 N, and its joint torques to 1e5 N m, while the net
+/// torques that move the arms stay of order 10 N m (under a rigid grasp the internal
+/// wrench does not move the system, SPEC §7): the motion is the small difference of large
+/// torques, so its round-off is about |tau| / |net| ~ 1e4 times that of the regulated runs
+/// (which it still is, the motion being regulated). Measured: 1.6e-9 (the CRBA change);
+/// the bound is 100 times that.
+const DH_UNSTABLE_LOOP_TOLERANCE: f64 = 2e-7;
 
 /// FNV-1a, 64 bit: a digest of text (not cryptographic; it only has to notice a change).
 fn fnv1a(text: &str) -> String {
@@ -131,15 +154,15 @@ fn sampled(series: &Value) -> Value {
 }
 
 /// Checks `new` against `golden` (same shape; strings, booleans and integers exact, other
-/// numbers within [`DH_ROUNDOFF_TOLERANCE`]); returns the largest normalised difference.
-fn compare(what: &str, new: &Value, golden: &Value) -> f64 {
+/// numbers within `tolerance`); returns the largest normalised difference.
+fn compare(what: &str, new: &Value, golden: &Value, tolerance: f64) -> f64 {
     match (new, golden) {
         (Value::Number(a), Value::Number(b)) if b.is_f64() || a.is_f64() => {
             let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
             let d = (a - b).abs() / b.abs().max(1.0);
             assert!(
-                d <= DH_ROUNDOFF_TOLERANCE,
-                "{what}: {a:e} against the golden {b:e} (normalised difference {d:e} > {DH_ROUNDOFF_TOLERANCE:e})"
+                d <= tolerance,
+                "{what}: {a:e} against the golden {b:e} (normalised difference {d:e} > {tolerance:e})"
             );
             d
         }
@@ -148,13 +171,13 @@ fn compare(what: &str, new: &Value, golden: &Value) -> f64 {
             a.iter()
                 .zip(b)
                 .enumerate()
-                .map(|(k, (x, y))| compare(&format!("{what}[{k}]"), x, y))
+                .map(|(k, (x, y))| compare(&format!("{what}[{k}]"), x, y, tolerance))
                 .fold(0.0, f64::max)
         }
         (Value::Object(a), Value::Object(b)) => {
             assert_eq!(a.len(), b.len(), "{what}: keys");
             b.iter()
-                .map(|(k, y)| compare(&format!("{what}/{k}"), &a[k], y))
+                .map(|(k, y)| compare(&format!("{what}/{k}"), &a[k], y, tolerance))
                 .fold(0.0, f64::max)
         }
         _ => {
@@ -227,7 +250,7 @@ fn dh_results_are_unchanged_to_the_last_digit() {
     let golden_series = fixture_json(GOLDEN_SERIES);
     assert_eq!(golden_series["stride"].as_u64(), Some(SERIES_STRIDE as u64));
     let mut identical = Vec::new();
-    let mut worst = (0.0f64, String::new());
+    let mut differences = Vec::new();
     for (name, s) in scenarios {
         let g = &runs[&name];
         let r = record(&s);
@@ -252,17 +275,26 @@ fn dh_results_are_unchanged_to_the_last_digit() {
             identical.push(name);
             continue;
         }
-        let d = compare(&format!("{name}: summary"), &summary, &g["summary"]).max(compare(
+        let tolerance = if name == UNSTABLE_LOOP_RUN {
+            DH_UNSTABLE_LOOP_TOLERANCE
+        } else {
+            DH_ROUNDOFF_TOLERANCE
+        };
+        let d = compare(
+            &format!("{name}: summary"),
+            &summary,
+            &g["summary"],
+            tolerance,
+        )
+        .max(compare(
             &format!("{name}: series"),
             &sampled(&series),
             &golden_series["runs"][&name],
+            tolerance,
         ));
-        if d >= worst.0 {
-            worst = (d, name);
-        }
+        differences.push(format!("{name}: {d:.1e} (bound {tolerance:.0e})"));
     }
     println!(
-        "bit-identical to the golden runs: {identical:?}; the others within {DH_ROUNDOFF_TOLERANCE:e}, largest normalised difference {:e} ({})",
-        worst.0, worst.1
+        "bit-identical to the golden runs: {identical:?}; largest normalised differences of the others: {differences:?}"
     );
 }

@@ -159,11 +159,14 @@ fn rnea_k<const N: usize>(
 
 /// Joint-space mass matrix `M(q)` (top-left n x n) by the composite-rigid-body algorithm.
 ///
-/// For joint `j` the composite of bodies `j..n` is accelerated by a unit `qdd_j`; the
-/// wrench it needs about `o_j` is `f = z_j x (h - m o_j)`, `n = I_{o_j} z_j` (revolute) or
-/// `f = m z_j`, `n = (h - m o_j) x z_j` (prismatic), with `h` the composite's first moment;
-/// projected on the axes `z_i` (moment about `o_i`, or force) it gives column `j` of `M`
-/// for `i <= j`.
+/// # Equations
+/// Joint `j`'s unit motion as a Plücker axis about the world origin, `s_j = [l_j; a_j]`:
+/// `[o_j x z_j; z_j]` (revolute about the axis `z_j` through `o_j`) or `[z_j; 0]`
+/// (prismatic). The composite of bodies `j..n` (mass `m`, first moment `h = sum m_k c_k`,
+/// inertia `I_0` about the world origin) needs, for a unit `qdd_j` from rest, the wrench
+/// about the world origin `f_j = m l_j + a_j x h`, `n_j = I_0 a_j + h x l_j` (its spatial
+/// inertia times `s_j`, Featherstone, *Rigid Body Dynamics Algorithms*, 2008, §6.2); its
+/// projection on joint `i <= j` is `M_ij = s_i . [f_j; n_j] = l_i . f_j + a_i . n_j`.
 pub fn mass_matrix(model: &ArmModel, kin: &ArmKinematics) -> JMat {
     let mut m = JMat::zeros();
     mass_matrix_into(model, kin, &mut m);
@@ -172,12 +175,40 @@ pub fn mass_matrix(model: &ArmModel, kin: &ArmKinematics) -> JMat {
 
 /// [`mass_matrix`] written into `m` (its top-left n x n block; the rest untouched).
 pub fn mass_matrix_into(model: &ArmModel, kin: &ArmKinematics, m: &mut JMat) {
-    with_n!(model.n, N => crba::<N>(model, kin, m))
+    let mut g = JVec::zeros();
+    with_n!(model.n, N => crba::<N>(model, kin, &Vec3::zeros(), m, &mut g))
+}
+
+/// [`mass_matrix_into`] and the gravity torque `g(q)` of the true model ([`gravity_torque`]
+/// with unit mass scales, the same bits) in one pass: the recursion accumulates the
+/// composites' mass and first moment that `g(q)` needs anyway.
+pub fn mass_matrix_and_gravity_into(
+    model: &ArmModel,
+    kin: &ArmKinematics,
+    gravity: &Vec3,
+    m: &mut JMat,
+    g: &mut JVec,
+) {
+    with_n!(model.n, N => crba::<N>(model, kin, gravity, m, g))
 }
 
 #[inline(always)]
-fn crba<const N: usize>(model: &ArmModel, kin: &ArmKinematics, m: &mut JMat) {
+fn crba<const N: usize>(
+    model: &ArmModel,
+    kin: &ArmKinematics,
+    gravity: &Vec3,
+    m: &mut JMat,
+    g: &mut JVec,
+) {
     let n = size::<N>(model.n);
+    let mut axes = [(Vec3::zeros(), Vec3::zeros()); MAX_JOINTS];
+    for (j, s) in axes.iter_mut().enumerate().take(n) {
+        let z = kin.axis[j];
+        *s = match model.joints[j].kind {
+            JointType::Revolute => (kin.point[j].cross(&z), z),
+            JointType::Prismatic => (z, Vec3::zeros()),
+        };
+    }
     // Composite: mass, first moment sum(m c), inertia about the world origin.
     let mut mass = 0.0;
     let mut first = Vec3::zeros();
@@ -189,27 +220,41 @@ fn crba<const N: usize>(model: &ArmModel, kin: &ArmKinematics, m: &mut JMat) {
         first += body.mass * c;
         inertia_o +=
             kin.inertia[j] + body.mass * (c.norm_squared() * Mat3::identity() - c * c.transpose());
-        let o = kin.point[j];
-        let z = kin.axis[j];
-        let (f, n) = match model.joints[j].kind {
-            JointType::Revolute => {
-                // Inertia of the composite about o (parallel-axis shift from the origin).
-                let i_about_o = inertia_o - 2.0 * first.dot(&o) * Mat3::identity()
-                    + first * o.transpose()
-                    + o * first.transpose()
-                    + mass * (o.norm_squared() * Mat3::identity() - o * o.transpose());
-                (z.cross(&(first - mass * o)), i_about_o * z)
-            }
-            JointType::Prismatic => (z * mass, (first - mass * o).cross(&z)),
-        };
+        let (l, a) = &axes[j];
+        let f = l * mass + a.cross(&first);
+        let n0 = inertia_o * a + first.cross(l);
         for i in 0..=j {
-            let v = match model.joints[i].kind {
-                JointType::Revolute => kin.axis[i].dot(&(n + (o - kin.point[i]).cross(&f))),
-                JointType::Prismatic => kin.axis[i].dot(&f),
-            };
+            let (li, ai) = &axes[i];
+            let v = li.dot(&f) + ai.dot(&n0);
             m[(i, j)] = v;
             m[(j, i)] = v;
         }
+        g[j] = gravity_row(
+            model.joints[j].kind,
+            &kin.axis[j],
+            &kin.point[j],
+            mass,
+            &first,
+            gravity,
+        );
+    }
+}
+
+/// Row `j` of `g(q)` from the composite of bodies `j..n` (mass `mass`, first moment
+/// `first`): `z_j . ((first - mass o_j) x (-gravity))` (revolute), `-mass z_j . gravity`
+/// (prismatic).
+#[inline(always)]
+fn gravity_row(
+    kind: JointType,
+    z: &Vec3,
+    o: &Vec3,
+    mass: f64,
+    first: &Vec3,
+    gravity: &Vec3,
+) -> f64 {
+    match kind {
+        JointType::Revolute => z.dot(&(first - mass * o).cross(&(-gravity))),
+        JointType::Prismatic => z.dot(&(-gravity * mass)),
     }
 }
 
@@ -242,11 +287,14 @@ fn gravity_k<const N: usize>(
         let m = model.bodies[j].mass * mass_scale[j];
         mass += m;
         first += m * kin.com[j];
-        let o = kin.point[j];
-        tau[j] = match model.joints[j].kind {
-            JointType::Revolute => kin.axis[j].dot(&(first - mass * o).cross(&(-gravity))),
-            JointType::Prismatic => kin.axis[j].dot(&(-gravity * mass)),
-        };
+        tau[j] = gravity_row(
+            model.joints[j].kind,
+            &kin.axis[j],
+            &kin.point[j],
+            mass,
+            &first,
+            gravity,
+        );
     }
     tau
 }

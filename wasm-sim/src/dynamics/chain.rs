@@ -193,17 +193,21 @@ pub fn update_positions(model: &ChainModel, q: &ChainVec, data: &mut ChainData) 
 /// Velocities and dynamics stage (after [`update_positions`]): twists, `M`, `C qd + g`,
 /// `g`, `Jdot qd`.
 pub fn update_dynamics(model: &ChainModel, qd: &ChainVec, data: &mut ChainData) {
-    let ones = JVec::repeat(1.0);
     for i in 0..2 {
         let arm = &model.arms[i];
         let kin = &data.kin[i];
         let qd_i = model.part(qd, i);
         data.v_ee[i] = jac_mul(&kin.jacobian, &qd_i, arm.n);
-        mass_matrix_into(arm, kin, &mut data.mass[i]);
+        mass_matrix_and_gravity_into(
+            arm,
+            kin,
+            &model.gravity,
+            &mut data.mass[i],
+            &mut data.gravity_torque[i],
+        );
         let (bias, jdot_qd) = rnea(arm, kin, &qd_i, &JVec::zeros(), &model.gravity);
         data.bias[i] = bias;
         data.jdot_qd[i] = jdot_qd;
-        data.gravity_torque[i] = gravity_torque(arm, kin, &model.gravity, &ones);
     }
     data.v_o = data.grasp.g_inv_t(0, &data.v_ee[0]);
     data.drift_rate = data.v_ee[1] - data.grasp.g_t(1, &data.v_o);
