@@ -14,6 +14,12 @@
 //! by its Schur complement on h, `A = J M^-1 J^T + W^T M_o^-1 W`: 12 x 12 for any number
 //! of joints, since each arm has 6 task-space rows (Cholesky). J is never inverted: the
 //! solve stays valid through single-arm singularities and for redundant arms.
+//!
+//! With `M_i = L_i L_i^T` and `U_i = L_i^-1 J_i^T` (forward substitution only), arm i's
+//! block is the symmetric product `J_i M_i^-1 J_i^T = U_i^T U_i`, and the joint
+//! accelerations are `qdd_i = L_i^-T (z_i - U_i h_i)` with `z_i = L_i^-1 (tau_i - b_i)`
+//! (`b_i = C qd + F qd + g`), whose `J_i M_i^-1 (tau_i - b_i) = U_i^T z_i` enters the
+//! right-hand side of the h system.
 
 use crate::control::grasp::Grasp;
 use crate::dynamics::arm::*;
@@ -239,8 +245,8 @@ pub enum SingularChain {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ChainFactor {
     chol_m: [Cholesky<MAX_JOINTS>; 2],
-    /// `M_i^-1 J_i^T` (n_i x 6).
-    minv_jt: [JacT; 2],
+    /// `U_i = L_i^-1 J_i^T` (n_i x 6), `M_i = L_i L_i^T`.
+    l_inv_jt: [JacT; 2],
     chol_a: Cholesky<12>,
     /// `-W^T M_o^-1 (g_o + C_o v_o) ... ` part of the right-hand side independent of tau.
     rhs_const: Vec12,
@@ -402,8 +408,8 @@ impl ChainFactor {
     }
 
     /// Arm `i`'s blocks of the factorisation, with its size `N` fixed at compile time (see
-    /// [`with_n`]): the Cholesky factor of `M_i`, `M_i^-1 J_i^T` (column by column; a column
-    /// of `J_i^T` is a row of `J_i`), and the returned `J_i M_i^-1 J_i^T`.
+    /// [`with_n`]): `M_i = L_i L_i^T`, `U_i = L_i^-1 J_i^T` (column by column; a column of
+    /// `J_i^T` is a row of `J_i`), and the returned `J_i M_i^-1 J_i^T = U_i^T U_i`.
     #[inline(always)]
     fn update_arm<const N: usize>(
         &mut self,
@@ -413,22 +419,17 @@ impl ChainFactor {
         n: usize,
     ) -> Result<Mat6, NotPositiveDefinite> {
         let n = size::<N>(n);
-        self.chol_m[i].factor::<N>(mass, n)?;
-        let mut cols = [[0.0; MAX_JOINTS]; 6];
-        for (c, col) in cols.iter_mut().enumerate() {
+        let chol = &mut self.chol_m[i];
+        chol.factor::<N>(mass, n)?;
+        let u = &mut self.l_inv_jt[i];
+        for c in 0..6 {
+            let mut col = u.column_mut(c);
             for r in 0..n {
                 col[r] = jac[(c, r)];
             }
+            chol.forward::<N>(column_array(u, c));
         }
-        for col in cols.iter_mut() {
-            self.chol_m[i].substitute::<N>(col);
-        }
-        for (c, col) in cols.iter().enumerate() {
-            for r in 0..n {
-                self.minv_jt[i][(r, c)] = col[r];
-            }
-        }
-        Ok(jac_mul_mat_k::<N>(jac, &self.minv_jt[i], n))
+        Ok(jact_gram_k::<N>(u, n))
     }
 
     /// Solves for accelerations and contact wrenches under joint torques `tau`.
@@ -442,32 +443,46 @@ impl ChainFactor {
     pub fn solve_into(&self, data: &ChainData, tau: &ChainVec, out: &mut ChainAccel) {
         let [n1, n2] = data.n;
         let taus = [arm_part(tau, 0, n1), arm_part(tau, n1, n2)];
-        let mut y = [JVec::zeros(); 2];
+        let mut z = [JVec::zeros(); 2];
         let mut rhs = self.rhs_const;
         for i in 0..2 {
-            let (jac, n) = (&data.kin[i].jacobian, data.n[i]);
+            let n = data.n[i];
             let jy = with_n!(n, N => {
-                // y_i = M_i^-1 (tau_i - F qd - C qd - g), and J_i y_i into the right-hand side.
+                // z_i = L_i^-1 (tau_i - F qd - C qd - g), and
+                // U_i^T z_i = J_i M_i^-1 (tau_i - F qd - C qd - g) into the right-hand side.
                 let mut x: [f64; MAX_JOINTS] = (taus[i] - self.passive[i]).into();
-                self.chol_m[i].substitute::<N>(&mut x);
-                y[i] = JVec::from(x);
-                jac_mul_k::<N>(jac, &y[i], n)
+                self.chol_m[i].forward::<N>(&mut x);
+                z[i] = JVec::from(x);
+                jact_t_mul_k::<N>(&self.l_inv_jt[i], &z[i], n)
             });
             let mut r = rhs.fixed_rows_mut::<6>(6 * i);
             r += jy;
         }
         out.h = self.chol_a.solve(&rhs);
         let hs = halves(&out.h);
-        // qdd_i = y_i - M_i^-1 J_i^T h_i.
+        // qdd_i = L_i^-T (z_i - U_i h_i).
         let qdd_arm: [JVec; 2] = std::array::from_fn(|i| {
             let n = data.n[i];
-            with_n!(n, N => y[i] - jact_mul_k::<N>(&self.minv_jt[i], &hs[i], n))
+            with_n!(n, N => {
+                let mut x: [f64; MAX_JOINTS] =
+                    (z[i] - jact_mul_k::<N>(&self.l_inv_jt[i], &hs[i], n)).into();
+                self.chol_m[i].backward::<N>(&mut x);
+                JVec::from(x)
+            })
         });
         out.qdd = stack_arms(&qdd_arm[0], n1, &qdd_arm[1], n2);
         let wh = data.grasp.w(&out.h);
         out.vo_dot =
             self.mo_inv_bo + vec6(&(lin(&wh) * self.mo_inv_lin), &(self.mo_inv_ang * ang(&wh)));
     }
+}
+
+/// Column `c` of an n x 6 matrix as the array the Cholesky kernels work on (columns are
+/// contiguous in nalgebra's column-major storage).
+#[inline(always)]
+fn column_array(b: &mut JacT, c: usize) -> &mut [f64; MAX_JOINTS] {
+    let col = &mut b.as_mut_slice()[c * MAX_JOINTS..(c + 1) * MAX_JOINTS];
+    col.try_into().expect("a column has MAX_JOINTS entries")
 }
 
 /// The constraint Jacobian `J_c = [-G_2^T G_1^-T J_1, J_2]` with `c' = J_c qd` (6 x

@@ -169,6 +169,13 @@ impl<const CAP: usize> Cholesky<CAP> {
     /// Solves `L y = b`, then `L^T x = y`, in place (`N` as in [`Self::factor`]).
     #[inline(always)]
     pub(crate) fn substitute<const N: usize>(&self, b: &mut [f64; CAP]) {
+        self.forward::<N>(b);
+        self.backward::<N>(b);
+    }
+
+    /// Forward substitution: solves `L y = b` in place (`N` as in [`Self::factor`]).
+    #[inline(always)]
+    pub(crate) fn forward<const N: usize>(&self, b: &mut [f64; CAP]) {
         let n = size::<N>(self.n);
         steps!(N, n, i => {
             let mut s = b[i];
@@ -177,6 +184,12 @@ impl<const CAP: usize> Cholesky<CAP> {
             }
             b[i] = s * self.inv_diag[i];
         });
+    }
+
+    /// Back substitution: solves `L^T x = y` in place (`N` as in [`Self::factor`]).
+    #[inline(always)]
+    pub(crate) fn backward<const N: usize>(&self, b: &mut [f64; CAP]) {
+        let n = size::<N>(self.n);
         steps!(rev N, n, i => {
             let mut s = b[i];
             for k in i + 1..n {

@@ -135,6 +135,37 @@ pub(crate) fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6
     out
 }
 
+/// `B^T B` for an n x 6 `B`: the symmetric 6 x 6 Gram matrix of its columns (21 sums).
+#[inline(always)]
+pub(crate) fn jact_gram_k<const N: usize>(b: &JacT, n: usize) -> Mat6 {
+    let n = size::<N>(n);
+    let mut out = Mat6::zeros();
+    for c in 0..6 {
+        for r in c..6 {
+            let mut s = b[(0, r)] * b[(0, c)];
+            for k in 1..n {
+                s += b[(k, r)] * b[(k, c)];
+            }
+            out[(r, c)] = s;
+            out[(c, r)] = s;
+        }
+    }
+    out
+}
+
+/// `B^T x` for an n x 6 `B` and an n-vector: a 6-vector.
+#[inline(always)]
+pub(crate) fn jact_t_mul_k<const N: usize>(b: &JacT, x: &JVec, n: usize) -> Vec6 {
+    let n = size::<N>(n);
+    Vec6::from_fn(|c, _| {
+        let mut s = b[(0, c)] * x[0];
+        for k in 1..n {
+            s += b[(k, c)] * x[k];
+        }
+        s
+    })
+}
+
 /// `B y` for an n x 6 `B` and a 6-vector: an n-vector.
 #[inline]
 pub fn jact_mul(b: &JacT, y: &Vec6, n: usize) -> JVec {
