@@ -235,3 +235,46 @@ fn panda_sixteen_states_match_pinocchio() {
 fn ur5_sixteen_states_match_pinocchio() {
     check_fixture("ur5_dynamics.json", "ur5");
 }
+
+/// Round-off allowed between two orders of the same few dozen flops on O(1) values.
+const REORDER_SLACK: f64 = 1e-15;
+
+/// `Joint::advance` (a DH joint as two column rotations of the previous frame, issue 11)
+/// is the composition with `Joint::transform` it stands for, and `rotate_symmetric` is
+/// `R I R^T`, to round-off: on the PUMA's six DH joints at several angles, from a rotated
+/// and offset previous frame.
+#[test]
+fn dh_advance_and_symmetric_rotation_equal_their_general_forms() {
+    let arm = dh::from_robot(
+        &builtin::puma560_spec(),
+        Frame::IDENTITY,
+        Frame::IDENTITY,
+        "",
+    )
+    .unwrap();
+    let prev = Frame {
+        rot: *nalgebra::Rotation3::from_euler_angles(0.3, -1.1, 2.0).matrix(),
+        pos: Vec3::new(0.2, -0.4, 0.9),
+    };
+    for j in 0..arm.n {
+        for q in [-2.5, -0.3, 0.0, 0.7, 3.1] {
+            let joint = &arm.joints[j];
+            let (fast, general) = (joint.advance(&prev, q), prev.compose(&joint.transform(q)));
+            assert!(
+                (fast.rot - general.rot).amax() <= REORDER_SLACK,
+                "joint {j} at {q}: R"
+            );
+            assert!(
+                (fast.pos - general.pos).amax() <= REORDER_SLACK,
+                "joint {j} at {q}: p"
+            );
+            let i = arm.bodies[j].inertia;
+            let r = fast.rot;
+            let scale = i.amax();
+            assert!(
+                (rotate_symmetric(&r, &i) - r * i * r.transpose()).amax() <= REORDER_SLACK * scale,
+                "body {j}: R I R^T"
+            );
+        }
+    }
+}

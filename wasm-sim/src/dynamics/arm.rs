@@ -57,11 +57,11 @@ fn fk<const N: usize>(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
     let mut x = model.base;
     kin.frames[0] = x;
     for j in 0..n {
-        x = x.compose(&model.joints[j].transform(q[j]));
+        x = model.joints[j].advance(&x, q[j]);
         kin.frames[j + 1] = x;
         let body = &model.bodies[j];
         kin.com[j] = x.transform_point(&body.com);
-        kin.inertia[j] = x.rot * body.inertia * x.rot.transpose();
+        kin.inertia[j] = rotate_symmetric(&x.rot, &body.inertia);
     }
     kin.point[n] = x.pos;
     kin.tool = x.compose(&model.tool);

@@ -208,6 +208,18 @@ fn jmat_mul_k<const N: usize>(m: &JMat, x: &JVec, n: usize) -> JVec {
     out
 }
 
+/// `R I R^T` for a symmetric `I` (an inertia to world axes): `T = R I`, then only the
+/// six entries of the symmetric result, `(T R^T)_ab = T_a . R_b` for `a <= b` (45 + 30
+/// flops instead of 90).
+#[inline(always)]
+pub fn rotate_symmetric(r: &Mat3, i: &Mat3) -> Mat3 {
+    let t = r * i;
+    let e =
+        |a: usize, b: usize| t[(a, 0)] * r[(b, 0)] + t[(a, 1)] * r[(b, 1)] + t[(a, 2)] * r[(b, 2)];
+    let (xx, xy, xz, yy, yz, zz) = (e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2));
+    Mat3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
+}
+
 /// `a . b` over the first `n` entries (nalgebra's summation order).
 #[inline]
 pub fn dot_n<const C: usize>(a: &SVector<f64, C>, b: &SVector<f64, C>, n: usize) -> f64 {

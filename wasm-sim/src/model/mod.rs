@@ -129,6 +129,47 @@ impl Joint {
             },
         }
     }
+
+    /// `X_W_body = X_W_prev X_prev_body(q)` from the previous body's pose `x`: the same
+    /// frame as `x.compose(&self.transform(q))`. A DH joint is applied as two column
+    /// rotations of `x`'s axes, `R Rz(theta)` then `(.) Rx(alpha)`, and the offset
+    /// `p + a x_body + d z_prev` (48 flops instead of the 63 of a general composition);
+    /// the other forms compose.
+    ///
+    /// # Equations
+    /// With `R = [c0 c1 c2]` and `T = Rz(theta) Tz(d) Tx(a) Rx(alpha)`:
+    /// `c0' = ct c0 + st c1`, `t = ct c1 - st c0`, `c1' = ca t + sa c2`,
+    /// `c2' = ca c2 - sa t`, `p' = p + a c0' + d c2`.
+    #[inline(always)]
+    pub fn advance(&self, x: &Frame, q: f64) -> Frame {
+        match self.geometry {
+            JointGeometry::Dh {
+                a,
+                d,
+                offset,
+                cos_alpha: ca,
+                sin_alpha: sa,
+                ..
+            } => {
+                let (theta, d) = match self.kind {
+                    JointType::Revolute => (q + offset, d),
+                    JointType::Prismatic => (offset, q + d),
+                };
+                let (st, ct) = theta.sin_cos();
+                let r = &x.rot;
+                let (c1, c2) = (r.column(1), r.column(2));
+                let c0 = r.column(0) * ct + c1 * st;
+                let t = c1 * ct - r.column(0) * st;
+                let c1 = t * ca + c2 * sa;
+                let c2 = c2 * ca - t * sa;
+                Frame {
+                    pos: x.pos + c0 * a + r.column(2) * d,
+                    rot: Mat3::from_columns(&[c0, c1, c2]),
+                }
+            }
+            JointGeometry::AxisZ { .. } => x.compose(&self.transform(q)),
+        }
+    }
 }
 
 /// The rigid body a joint moves (URDF: its child link and every link merged into it).
