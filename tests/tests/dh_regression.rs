@@ -38,7 +38,8 @@ const SERIES_STRIDE: usize = 100;
 /// What changes the bits (issue 11): the CRBA in Plücker form (`M(q)` summed in another
 /// order), the KKT factor from `U_i = L_i^-1 J_i^T` (`J M^-1 J^T = U^T U`, `qdd` by
 /// forward and back substitution) and the DH forward kinematics (each joint as two column
-/// rotations, world inertias `R I R^T` by their six entries). Each evaluation then differs
+/// rotations, world inertias `R I R^T` by their six entries) and the control law's one
+/// `J^T` product for `J^T (filtered K_p e + W^+ g_o)`. Each evaluation then differs
 /// by round-off, about 1e-16 relative.
 /// Why that stays bounded: every golden run but [`UNSTABLE_LOOP_RUN`] is a regulated
 /// closed loop, exponentially stable about its equilibrium (the Lyapunov function
@@ -48,7 +49,8 @@ const SERIES_STRIDE: usize = 100;
 /// not from round-off, and then converges like the others). Measured: at most 4.0e-13
 /// after the CRBA change (the saturated inline DH robot; the presets 0.6-1.8e-13), 6.0e-13
 /// after the KKT change too, 1.1e-12 after the FK change too (both Heun with projection,
-/// whose Newton projection stops at a drift of 1e-14); the bound is 100 times the first,
+/// whose Newton projection stops at a drift of 1e-14), 3.8e-13 after the control-law
+/// change too (`unstable_equilibrium`); the bound is 100 times the first,
 /// for other platforms' libm and later reorderings of the same kind.
 const DH_ROUNDOFF_TOLERANCE: f64 = 4e-11;
 
@@ -62,8 +64,8 @@ const UNSTABLE_LOOP_RUN: &str = "preset force_feedback_sampled_unstable";
 /// wrench does not move the system, SPEC §7): the motion is the small difference of large
 /// torques, so its round-off is about |tau| / |net| ~ 1e4 times that of the regulated runs
 /// (which it still is, the motion being regulated). Measured: 1.6e-9 after the CRBA
-/// change, 4.1e-9 after the KKT change too, 1.6e-9 after the FK change too; the bound is
-/// 100 times the first.
+/// change, 4.1e-9 after the KKT change too, 1.6e-9 after the FK change too, 1.5e-9 after
+/// the control-law change too; the bound is 100 times the first.
 const DH_UNSTABLE_LOOP_TOLERANCE: f64 = 2e-7;
 
 /// FNV-1a, 64 bit: a digest of text (not cryptographic; it only has to notice a change).

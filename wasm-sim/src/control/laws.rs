@@ -141,8 +141,17 @@ impl Controller {
 
     /// g_e-hat (60) (or g_e of (20) under perfect compensation); zero when disabled.
     pub fn gravity_estimate(&self, model: &ChainModel, data: &ChainData) -> ChainVec {
+        match self.gravity_parts(model, data) {
+            Some((g, w_pinv_g_o)) => g + data.j_t(&w_pinv_g_o),
+            None => ChainVec::zeros(),
+        }
+    }
+
+    /// The two parts of g_e-hat = g-hat + J^T W^+ g_o-hat (60): g-hat (joint space) and
+    /// W^+ g_o-hat (task space, before J^T); `None` when gravity compensation is off.
+    fn gravity_parts(&self, model: &ChainModel, data: &ChainData) -> Option<(ChainVec, Vec12)> {
         if !self.gravity.enabled {
-            return ChainVec::zeros();
+            return None;
         }
         let g = if self.gravity.exact {
             model.stack(&data.gravity_torque[0], &data.gravity_torque[1])
@@ -163,7 +172,7 @@ impl Controller {
             )
         };
         let g_o = vec6(&(-self.gravity.object_mass * model.gravity), &Vec3::zeros());
-        g + data.j_t(&data.grasp.w_pinv(&g_o))
+        Some((g, data.grasp.w_pinv(&g_o)))
     }
 
     /// The true g_e = g + J^T W^+ g_o.
@@ -204,9 +213,16 @@ impl Controller {
         out.tau = match self.law {
             ControlLaw::ZeroTorque => ChainVec::zeros(),
             ControlLaw::TaskSpace => {
+                // One J^T product for both task-space terms:
+                // J^T (filtered K_p e + W^+ g_o-hat) - K_d qd + g-hat.
                 let u = self.kp.component_mul(e);
-                data.j_t(&data.grasp.filter(&self.sigma, &u)) - self.kd.component_mul(qd)
-                    + self.gravity_estimate(model, data)
+                let filtered = data.grasp.filter(&self.sigma, &u);
+                match self.gravity_parts(model, data) {
+                    Some((g, w_pinv_g_o)) => {
+                        data.j_t(&(filtered + w_pinv_g_o)) - self.kd.component_mul(qd) + g
+                    }
+                    None => data.j_t(&filtered) - self.kd.component_mul(qd),
+                }
             }
         };
     }
