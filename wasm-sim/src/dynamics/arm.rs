@@ -56,17 +56,19 @@ fn fk<const N: usize>(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
     let n = size::<N>(model.n);
     let mut x = model.base;
     kin.frames[0] = x;
-    for j in 0..n {
+    // Joint steps written out at compile-time n (`steps`): measured to pay here and in
+    // `crba`, not in `rnea_k` (BENCHMARKS.md, issue 11).
+    steps!(N, n, j => {
         x = model.joints[j].advance(&x, q[j]);
         kin.frames[j + 1] = x;
         let body = &model.bodies[j];
         kin.com[j] = x.transform_point(&body.com);
         kin.inertia[j] = rotate_symmetric(&x.rot, &body.inertia);
-    }
+    });
     kin.point[n] = x.pos;
     kin.tool = x.compose(&model.tool);
     let p = kin.tool.pos;
-    for j in 0..n {
+    steps!(N, n, j => {
         // A DH joint moves about the z axis of the frame before it; a joint in AxisZ form
         // about the z axis of its own body frame (the motion leaves that axis in place).
         let f = match model.joints[j].geometry {
@@ -81,7 +83,7 @@ fn fk<const N: usize>(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
             JointType::Prismatic => vec6(&z, &Vec3::zeros()),
         };
         kin.jacobian.fixed_view_mut::<6, 1>(0, j).copy_from(&column);
-    }
+    });
 }
 
 /// Recursive Newton-Euler: `tau = M(q) qdd + C(q, qd) qd + g(q)` (no friction), and the
@@ -213,7 +215,8 @@ fn crba<const N: usize>(
     let mut mass = 0.0;
     let mut first = Vec3::zeros();
     let mut inertia_o = Mat3::zeros();
-    for j in (0..n).rev() {
+    // Columns written out at compile-time n (`steps`), so the triangular `0..=j` unrolls.
+    steps!(rev N, n, j => {
         let body = &model.bodies[j];
         let c = kin.com[j];
         mass += body.mass;
@@ -237,7 +240,7 @@ fn crba<const N: usize>(
             &first,
             gravity,
         );
-    }
+    });
 }
 
 /// Row `j` of `g(q)` from the composite of bodies `j..n` (mass `mass`, first moment

@@ -8,47 +8,8 @@
 //! by one ([`steps`]), so that the triangular inner loops, `0..j` for step `j`, have
 //! constant trip counts and unroll; the arithmetic and its order are those of the loops.
 
-use crate::dynamics::spatial::{size, with_n};
+use crate::dynamics::spatial::{size, steps, with_n};
 use nalgebra::{SMatrix, SVector};
-
-/// The largest size whose steps [`steps`] writes out (the 12 x 12 Schur complement).
-const MAX_UNROLLED: usize = 12;
-
-/// Runs `$body` for `$j = 0, 1, ..., n - 1` in this order (`rev`: `n - 1, ..., 0`). With the
-/// size fixed at compile time (`$N > 0`, see [`with_n`]) each step is written out with a
-/// constant `$j`, so the loops inside `$body` that run to `$j` have constant trip counts
-/// and LLVM unrolls them (it does not unroll a triangular loop nest on its own); with
-/// `$N == 0` (a size known only at run time) it is the plain loop.
-macro_rules! steps {
-    ($N:ident, $n:expr, $j:ident => $body:expr) => {{
-        const { assert!($N <= MAX_UNROLLED) };
-        if $N == 0 {
-            for $j in 0..$n {
-                $body
-            }
-        } else {
-            steps!(@written $N, $j => $body; 0 1 2 3 4 5 6 7 8 9 10 11)
-        }
-    }};
-    (rev $N:ident, $n:expr, $j:ident => $body:expr) => {{
-        const { assert!($N <= MAX_UNROLLED) };
-        if $N == 0 {
-            for $j in (0..$n).rev() {
-                $body
-            }
-        } else {
-            steps!(@written $N, $j => $body; 11 10 9 8 7 6 5 4 3 2 1 0)
-        }
-    }};
-    (@written $N:ident, $j:ident => $body:expr; $($k:literal)*) => {{
-        $(
-            if $k < $N {
-                let $j: usize = $k;
-                $body
-            }
-        )*
-    }};
-}
 
 /// A pivot below this fraction of the largest diagonal entry counts as singular: the
 /// factorised matrix is then numerically rank deficient (about 1e-12 of its scale).

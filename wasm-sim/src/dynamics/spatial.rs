@@ -78,6 +78,55 @@ pub(crate) const fn size<const N: usize>(n: usize) -> usize {
     if N == 0 { n } else { N }
 }
 
+/// The largest size whose steps [`steps`] writes out (the 12 x 12 Schur complement of
+/// the closed-chain KKT system; arms have at most [`MAX_JOINTS`]).
+pub(crate) const MAX_UNROLLED: usize = 12;
+
+/// Runs `$body` for `$j = 0, 1, ..., n - 1` in this order (`rev`: `n - 1, ..., 0`). With the
+/// size fixed at compile time (`$N > 0`, see [`with_n`]) each step is written out with a
+/// constant `$j`, so the loops inside `$body` that run to `$j` have constant trip counts
+/// and LLVM unrolls them (it does not unroll a triangular loop nest on its own); with
+/// `$N == 0` (a size known only at run time) it is the plain loop.
+macro_rules! steps {
+    ($N:ident, $n:expr, $j:ident => $body:expr) => {{
+        const { assert!($N <= $crate::dynamics::spatial::MAX_UNROLLED) };
+        if $N == 0 {
+            for $j in 0..$n {
+                $body
+            }
+        } else {
+            $crate::dynamics::spatial::steps!(@written $N, $j => $body; 0 1 2 3 4 5 6 7 8 9 10 11)
+        }
+    }};
+    (rev $N:ident, $n:expr, $j:ident => $body:expr) => {{
+        const { assert!($N <= $crate::dynamics::spatial::MAX_UNROLLED) };
+        if $N == 0 {
+            for $j in (0..$n).rev() {
+                $body
+            }
+        } else {
+            $crate::dynamics::spatial::steps!(@written $N, $j => $body; 11 10 9 8 7 6 5 4 3 2 1 0)
+        }
+    }};
+    (@written $N:ident, $j:ident => $body:expr; $($k:literal)*) => {{
+        $(
+            if $k < $N {
+                let $j: usize = $crate::dynamics::spatial::step::<$N>($k);
+                $body
+            }
+        )*
+    }};
+}
+pub(crate) use steps;
+
+/// Step `k` of [`steps`] at size `N`: `k` itself, where it is used (`k < N`). The clamp
+/// only keeps rustc's constant-index lint quiet, which checks the steps `k >= N` (dead)
+/// against the arrays before `N` is known; at compile-time `N` it folds to the constant.
+#[inline(always)]
+pub(crate) const fn step<const N: usize>(k: usize) -> usize {
+    if k < N { k } else { 0 }
+}
+
 /// `J x` for the first `n` joints (6 task-space rows).
 #[inline]
 pub fn jac_mul(j: &Jac, x: &JVec, n: usize) -> Vec6 {
