@@ -56,8 +56,8 @@ fn fk<const N: usize>(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
     let n = size::<N>(model.n);
     let mut x = model.base;
     kin.frames[0] = x;
-    // Joint steps written out at compile-time n (`steps`): measured to pay here and in
-    // `crba`, not in `rnea_k` (BENCHMARKS.md, issue 11).
+    // Joint steps written out at compile-time n (`steps`): measured to pay here, in `crba`
+    // and in `rnea_k`'s inward pass, not in its outward pass (BENCHMARKS.md, issue 11).
     steps!(N, n, j => {
         x = model.joints[j].advance(&x, q[j]);
         kin.frames[j + 1] = x;
@@ -146,7 +146,7 @@ fn rnea_k<const N: usize>(
     let mut tau = JVec::zeros();
     let mut f = Vec3::zeros();
     let mut nm = Vec3::zeros();
-    for j in (0..n).rev() {
+    steps!(rev N, n, j => {
         let o = kin.point[j];
         // nm is the moment about point j+1; shift it to point j, add body j's own terms.
         nm += (kin.point[j + 1] - o).cross(&f) + moment[j] + (kin.com[j] - o).cross(&force[j]);
@@ -155,7 +155,7 @@ fn rnea_k<const N: usize>(
             JointType::Revolute => kin.axis[j].dot(&nm),
             JointType::Prismatic => kin.axis[j].dot(&f),
         };
-    }
+    });
     (tau, vec6(&a_tool, &wd))
 }
 
