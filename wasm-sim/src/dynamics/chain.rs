@@ -14,10 +14,16 @@
 //! by its Schur complement on h, `A = J M^-1 J^T + W^T M_o^-1 W`: 12 x 12 for any number
 //! of joints, since each arm has 6 task-space rows (Cholesky). J is never inverted: the
 //! solve stays valid through single-arm singularities and for redundant arms.
+//!
+//! With `M_i = L_i L_i^T` and `U_i = L_i^-1 J_i^T` (forward substitution only), arm i's
+//! block is the symmetric product `J_i M_i^-1 J_i^T = U_i^T U_i`, and the joint
+//! accelerations are `qdd_i = L_i^-T (z_i - U_i h_i)` with `z_i = L_i^-1 (tau_i - b_i)`
+//! (`b_i = C qd + F qd + g`), whose `J_i M_i^-1 (tau_i - b_i) = U_i^T z_i` enters the
+//! right-hand side of the h system.
 
 use crate::control::grasp::Grasp;
 use crate::dynamics::arm::*;
-use crate::dynamics::cholesky::Cholesky;
+use crate::dynamics::cholesky::{Cholesky, NotPositiveDefinite};
 use crate::dynamics::spatial::*;
 use crate::model::ArmModel;
 
@@ -193,24 +199,28 @@ pub fn update_positions(model: &ChainModel, q: &ChainVec, data: &mut ChainData) 
 /// Velocities and dynamics stage (after [`update_positions`]): twists, `M`, `C qd + g`,
 /// `g`, `Jdot qd`.
 pub fn update_dynamics(model: &ChainModel, qd: &ChainVec, data: &mut ChainData) {
-    let ones = JVec::repeat(1.0);
     for i in 0..2 {
         let arm = &model.arms[i];
         let kin = &data.kin[i];
         let qd_i = model.part(qd, i);
         data.v_ee[i] = jac_mul(&kin.jacobian, &qd_i, arm.n);
-        mass_matrix_into(arm, kin, &mut data.mass[i]);
+        mass_matrix_and_gravity_into(
+            arm,
+            kin,
+            &model.gravity,
+            &mut data.mass[i],
+            &mut data.gravity_torque[i],
+        );
         let (bias, jdot_qd) = rnea(arm, kin, &qd_i, &JVec::zeros(), &model.gravity);
         data.bias[i] = bias;
         data.jdot_qd[i] = jdot_qd;
-        data.gravity_torque[i] = gravity_torque(arm, kin, &model.gravity, &ones);
     }
     data.v_o = data.grasp.g_inv_t(0, &data.v_ee[0]);
     data.drift_rate = data.v_ee[1] - data.grasp.g_t(1, &data.v_o);
 }
 
 /// The solved closed-chain accelerations and contact wrenches.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ChainAccel {
     /// Joint accelerations [rad/s^2, m/s^2], stacked.
     pub qdd: ChainVec,
@@ -235,8 +245,8 @@ pub enum SingularChain {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ChainFactor {
     chol_m: [Cholesky<MAX_JOINTS>; 2],
-    /// `M_i^-1 J_i^T` (n_i x 6).
-    minv_jt: [JacT; 2],
+    /// `U_i = L_i^-1 J_i^T` (n_i x 6), `M_i = L_i L_i^T`.
+    l_inv_jt: [JacT; 2],
     chol_a: Cholesky<12>,
     /// `-W^T M_o^-1 (g_o + C_o v_o) ... ` part of the right-hand side independent of tau.
     rhs_const: Vec12,
@@ -324,27 +334,16 @@ impl ChainFactor {
         data: &Stages,
     ) -> Result<(), SingularChain> {
         let n = model.n();
+        let mut jminv_jt = [Mat6::zeros(); 2];
         for i in 0..2 {
-            self.chol_m[i].factor_n(&data.mass[i], n[i]).map_err(|e| {
-                SingularChain::MassMatrix {
-                    arm: i,
-                    joint: e.index,
-                }
-            })?;
-            // M^-1 J^T, column by column (a column of J^T is a row of J).
-            let jac = &data.kin[i].jacobian;
-            let mut cols = [[0.0; MAX_JOINTS]; 6];
-            for (c, col) in cols.iter_mut().enumerate() {
-                for r in 0..n[i] {
-                    col[r] = jac[(c, r)];
-                }
-            }
-            self.chol_m[i].solve_columns(&mut cols);
-            for (c, col) in cols.iter().enumerate() {
-                for r in 0..n[i] {
-                    self.minv_jt[i][(r, c)] = col[r];
-                }
-            }
+            let (mass, jac) = (&data.mass[i], &data.kin[i].jacobian);
+            jminv_jt[i] =
+                with_n!(n[i], N => self.update_arm::<N>(i, mass, jac, n[i])).map_err(|e| {
+                    SingularChain::MassMatrix {
+                        arm: i,
+                        joint: e.index,
+                    }
+                })?;
         }
         let obj = &model.object;
         let r_o = data.object.rot;
@@ -368,8 +367,7 @@ impl ChainFactor {
                     .copy_from(&mo_inv_ang);
             }
         }
-        for i in 0..2 {
-            let block = jac_mul_mat(&data.kin[i].jacobian, &self.minv_jt[i], n[i]);
+        for (i, block) in jminv_jt.iter().enumerate() {
             let mut view = a.fixed_view_mut::<6, 6>(6 * i, 6 * i);
             view += block;
         }
@@ -409,32 +407,82 @@ impl ChainFactor {
         Ok(())
     }
 
+    /// Arm `i`'s blocks of the factorisation, with its size `N` fixed at compile time (see
+    /// [`with_n`]): `M_i = L_i L_i^T`, `U_i = L_i^-1 J_i^T` (column by column; a column of
+    /// `J_i^T` is a row of `J_i`), and the returned `J_i M_i^-1 J_i^T = U_i^T U_i`.
+    #[inline(always)]
+    fn update_arm<const N: usize>(
+        &mut self,
+        i: usize,
+        mass: &JMat,
+        jac: &Jac,
+        n: usize,
+    ) -> Result<Mat6, NotPositiveDefinite> {
+        let n = size::<N>(n);
+        let chol = &mut self.chol_m[i];
+        chol.factor::<N>(mass, n)?;
+        let u = &mut self.l_inv_jt[i];
+        for c in 0..6 {
+            let mut col = u.column_mut(c);
+            for r in 0..n {
+                col[r] = jac[(c, r)];
+            }
+            chol.forward::<N>(column_array(u, c));
+        }
+        Ok(jact_gram_k::<N>(u, n))
+    }
+
     /// Solves for accelerations and contact wrenches under joint torques `tau`.
     pub fn solve(&self, data: &ChainData, tau: &ChainVec) -> ChainAccel {
+        let mut out = ChainAccel::default();
+        self.solve_into(data, tau, &mut out);
+        out
+    }
+
+    /// [`Self::solve`] written into `out` (the hot path: no copy of the result).
+    pub fn solve_into(&self, data: &ChainData, tau: &ChainVec, out: &mut ChainAccel) {
         let [n1, n2] = data.n;
         let taus = [arm_part(tau, 0, n1), arm_part(tau, n1, n2)];
-        let y = [
-            self.chol_m[0].solve(&(taus[0] - self.passive[0])),
-            self.chol_m[1].solve(&(taus[1] - self.passive[1])),
-        ];
+        let mut z = [JVec::zeros(); 2];
         let mut rhs = self.rhs_const;
         for i in 0..2 {
+            let n = data.n[i];
+            let jy = with_n!(n, N => {
+                // z_i = L_i^-1 (tau_i - F qd - C qd - g), and
+                // U_i^T z_i = J_i M_i^-1 (tau_i - F qd - C qd - g) into the right-hand side.
+                let mut x: [f64; MAX_JOINTS] = (taus[i] - self.passive[i]).into();
+                self.chol_m[i].forward::<N>(&mut x);
+                z[i] = JVec::from(x);
+                jact_t_mul_k::<N>(&self.l_inv_jt[i], &z[i], n)
+            });
             let mut r = rhs.fixed_rows_mut::<6>(6 * i);
-            r += jac_mul(&data.kin[i].jacobian, &y[i], data.n[i]);
+            r += jy;
         }
-        let h = self.chol_a.solve(&rhs);
-        let hs = halves(&h);
-        let qdd = stack_arms(
-            &(y[0] - jact_mul(&self.minv_jt[0], &hs[0], n1)),
-            n1,
-            &(y[1] - jact_mul(&self.minv_jt[1], &hs[1], n2)),
-            n2,
-        );
-        let wh = data.grasp.w(&h);
-        let vo_dot =
+        out.h = self.chol_a.solve(&rhs);
+        let hs = halves(&out.h);
+        // qdd_i = L_i^-T (z_i - U_i h_i).
+        let qdd_arm: [JVec; 2] = std::array::from_fn(|i| {
+            let n = data.n[i];
+            with_n!(n, N => {
+                let mut x: [f64; MAX_JOINTS] =
+                    (z[i] - jact_mul_k::<N>(&self.l_inv_jt[i], &hs[i], n)).into();
+                self.chol_m[i].backward::<N>(&mut x);
+                JVec::from(x)
+            })
+        });
+        out.qdd = stack_arms(&qdd_arm[0], n1, &qdd_arm[1], n2);
+        let wh = data.grasp.w(&out.h);
+        out.vo_dot =
             self.mo_inv_bo + vec6(&(lin(&wh) * self.mo_inv_lin), &(self.mo_inv_ang * ang(&wh)));
-        ChainAccel { qdd, vo_dot, h }
     }
+}
+
+/// Column `c` of an n x 6 matrix as the array the Cholesky kernels work on (columns are
+/// contiguous in nalgebra's column-major storage).
+#[inline(always)]
+fn column_array(b: &mut JacT, c: usize) -> &mut [f64; MAX_JOINTS] {
+    let col = &mut b.as_mut_slice()[c * MAX_JOINTS..(c + 1) * MAX_JOINTS];
+    col.try_into().expect("a column has MAX_JOINTS entries")
 }
 
 /// The constraint Jacobian `J_c = [-G_2^T G_1^-T J_1, J_2]` with `c' = J_c qd` (6 x

@@ -3,9 +3,12 @@
 //! Schur complement of the closed-chain KKT system. nalgebra's generic one is about three
 //! times slower at these sizes, mostly in the multi-right-hand-side solve.
 //!
-//! The kernels are specialised for the common sizes through [`with_n`].
+//! The kernels are specialised for the common sizes through [`with_n`]. At a size fixed
+//! at compile time, the column (factor) and row (substitution) steps are written out one
+//! by one ([`steps`]), so that the triangular inner loops, `0..j` for step `j`, have
+//! constant trip counts and unroll; the arithmetic and its order are those of the loops.
 
-use crate::dynamics::spatial::{size, with_n};
+use crate::dynamics::spatial::{size, steps, with_n};
 use nalgebra::{SMatrix, SVector};
 
 /// A pivot below this fraction of the largest diagonal entry counts as singular: the
@@ -70,8 +73,10 @@ impl<const CAP: usize> Cholesky<CAP> {
         }
     }
 
+    /// [`Self::factor_n`] with the size fixed at compile time (`N`, see [`with_n`]): for
+    /// kernels that are already specialised on the arm size.
     #[inline(always)]
-    fn factor<const N: usize>(
+    pub(crate) fn factor<const N: usize>(
         &mut self,
         a: &SMatrix<f64, CAP, CAP>,
         n: usize,
@@ -79,29 +84,40 @@ impl<const CAP: usize> Cholesky<CAP> {
         let n = size::<N>(n);
         debug_assert!(n <= CAP);
         self.n = n;
-        let rows = &mut self.rows;
         let scale = (0..n).fold(0.0f64, |m, i| m.max(a[(i, i)].abs()));
         let floor = PIVOT_TOLERANCE * scale;
-        for j in 0..n {
-            let mut d = a[(j, j)];
+        steps!(N, n, j => self.factor_column(a, j, n, floor)?);
+        Ok(())
+    }
+
+    /// Step `j` of [`Self::factor`]: column `j` of `L` (`j < n`), from columns `0..j`.
+    #[inline(always)]
+    fn factor_column(
+        &mut self,
+        a: &SMatrix<f64, CAP, CAP>,
+        j: usize,
+        n: usize,
+        floor: f64,
+    ) -> Result<(), NotPositiveDefinite> {
+        let rows = &mut self.rows;
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= rows[j][k] * rows[j][k];
+        }
+        // Also rejects NaN.
+        if d.is_nan() || d <= floor {
+            return Err(NotPositiveDefinite { index: j, pivot: d });
+        }
+        let djj = d.sqrt();
+        rows[j][j] = djj;
+        let inv = 1.0 / djj;
+        self.inv_diag[j] = inv;
+        for i in j + 1..n {
+            let mut s = a[(i, j)];
             for k in 0..j {
-                d -= rows[j][k] * rows[j][k];
+                s -= rows[i][k] * rows[j][k];
             }
-            // Also rejects NaN.
-            if d.is_nan() || d <= floor {
-                return Err(NotPositiveDefinite { index: j, pivot: d });
-            }
-            let djj = d.sqrt();
-            rows[j][j] = djj;
-            let inv = 1.0 / djj;
-            self.inv_diag[j] = inv;
-            for i in j + 1..n {
-                let mut s = a[(i, j)];
-                for k in 0..j {
-                    s -= rows[i][k] * rows[j][k];
-                }
-                rows[i][j] = s * inv;
-            }
+            rows[i][j] = s * inv;
         }
         Ok(())
     }
@@ -111,24 +127,37 @@ impl<const CAP: usize> Cholesky<CAP> {
         self.n
     }
 
-    /// Solves `L y = b`, then `L^T x = y`, in place.
+    /// Solves `L y = b`, then `L^T x = y`, in place (`N` as in [`Self::factor`]).
     #[inline(always)]
-    fn substitute<const N: usize>(&self, b: &mut [f64; CAP]) {
+    pub(crate) fn substitute<const N: usize>(&self, b: &mut [f64; CAP]) {
+        self.forward::<N>(b);
+        self.backward::<N>(b);
+    }
+
+    /// Forward substitution: solves `L y = b` in place (`N` as in [`Self::factor`]).
+    #[inline(always)]
+    pub(crate) fn forward<const N: usize>(&self, b: &mut [f64; CAP]) {
         let n = size::<N>(self.n);
-        for i in 0..n {
+        steps!(N, n, i => {
             let mut s = b[i];
             for k in 0..i {
                 s -= self.rows[i][k] * b[k];
             }
             b[i] = s * self.inv_diag[i];
-        }
-        for i in (0..n).rev() {
+        });
+    }
+
+    /// Back substitution: solves `L^T x = y` in place (`N` as in [`Self::factor`]).
+    #[inline(always)]
+    pub(crate) fn backward<const N: usize>(&self, b: &mut [f64; CAP]) {
+        let n = size::<N>(self.n);
+        steps!(rev N, n, i => {
             let mut s = b[i];
             for k in i + 1..n {
                 s -= self.rows[k][i] * b[k];
             }
             b[i] = s * self.inv_diag[i];
-        }
+        });
     }
 
     /// `x <- A^-1 x` for each of the `M` columns `x` (first n entries of each).

@@ -78,6 +78,55 @@ pub(crate) const fn size<const N: usize>(n: usize) -> usize {
     if N == 0 { n } else { N }
 }
 
+/// The largest size whose steps [`steps`] writes out (the 12 x 12 Schur complement of
+/// the closed-chain KKT system; arms have at most [`MAX_JOINTS`]).
+pub(crate) const MAX_UNROLLED: usize = 12;
+
+/// Runs `$body` for `$j = 0, 1, ..., n - 1` in this order (`rev`: `n - 1, ..., 0`). With the
+/// size fixed at compile time (`$N > 0`, see [`with_n`]) each step is written out with a
+/// constant `$j`, so the loops inside `$body` that run to `$j` have constant trip counts
+/// and LLVM unrolls them (it does not unroll a triangular loop nest on its own); with
+/// `$N == 0` (a size known only at run time) it is the plain loop.
+macro_rules! steps {
+    ($N:ident, $n:expr, $j:ident => $body:expr) => {{
+        const { assert!($N <= $crate::dynamics::spatial::MAX_UNROLLED) };
+        if $N == 0 {
+            for $j in 0..$n {
+                $body
+            }
+        } else {
+            $crate::dynamics::spatial::steps!(@written $N, $j => $body; 0 1 2 3 4 5 6 7 8 9 10 11)
+        }
+    }};
+    (rev $N:ident, $n:expr, $j:ident => $body:expr) => {{
+        const { assert!($N <= $crate::dynamics::spatial::MAX_UNROLLED) };
+        if $N == 0 {
+            for $j in (0..$n).rev() {
+                $body
+            }
+        } else {
+            $crate::dynamics::spatial::steps!(@written $N, $j => $body; 11 10 9 8 7 6 5 4 3 2 1 0)
+        }
+    }};
+    (@written $N:ident, $j:ident => $body:expr; $($k:literal)*) => {{
+        $(
+            if $k < $N {
+                let $j: usize = $crate::dynamics::spatial::step::<$N>($k);
+                $body
+            }
+        )*
+    }};
+}
+pub(crate) use steps;
+
+/// Step `k` of [`steps`] at size `N`: `k` itself, where it is used (`k < N`). The clamp
+/// only keeps rustc's constant-index lint quiet, which checks the steps `k >= N` (dead)
+/// against the arrays before `N` is known; at compile-time `N` it folds to the constant.
+#[inline(always)]
+pub(crate) const fn step<const N: usize>(k: usize) -> usize {
+    if k < N { k } else { 0 }
+}
+
 /// `J x` for the first `n` joints (6 task-space rows).
 #[inline]
 pub fn jac_mul(j: &Jac, x: &JVec, n: usize) -> Vec6 {
@@ -85,7 +134,7 @@ pub fn jac_mul(j: &Jac, x: &JVec, n: usize) -> Vec6 {
 }
 
 #[inline(always)]
-fn jac_mul_k<const N: usize>(j: &Jac, x: &JVec, n: usize) -> Vec6 {
+pub(crate) fn jac_mul_k<const N: usize>(j: &Jac, x: &JVec, n: usize) -> Vec6 {
     let n = size::<N>(n);
     // Column form (vectorises over the rows); each entry sums in order of k.
     let mut y: Vec6 = j.fixed_view::<6, 1>(0, 0) * x[0];
@@ -102,7 +151,7 @@ pub fn jac_t_mul(j: &Jac, y: &Vec6, n: usize) -> JVec {
 }
 
 #[inline(always)]
-fn jac_t_mul_k<const N: usize>(j: &Jac, y: &Vec6, n: usize) -> JVec {
+pub(crate) fn jac_t_mul_k<const N: usize>(j: &Jac, y: &Vec6, n: usize) -> JVec {
     let n = size::<N>(n);
     let mut out = JVec::zeros();
     for c in 0..n {
@@ -122,7 +171,7 @@ pub fn jac_mul_mat(j: &Jac, b: &JacT, n: usize) -> Mat6 {
 }
 
 #[inline(always)]
-fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6 {
+pub(crate) fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6 {
     let n = size::<N>(n);
     let mut out = Mat6::zeros();
     for c in 0..6 {
@@ -135,6 +184,37 @@ fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6 {
     out
 }
 
+/// `B^T B` for an n x 6 `B`: the symmetric 6 x 6 Gram matrix of its columns (21 sums).
+#[inline(always)]
+pub(crate) fn jact_gram_k<const N: usize>(b: &JacT, n: usize) -> Mat6 {
+    let n = size::<N>(n);
+    let mut out = Mat6::zeros();
+    for c in 0..6 {
+        for r in c..6 {
+            let mut s = b[(0, r)] * b[(0, c)];
+            for k in 1..n {
+                s += b[(k, r)] * b[(k, c)];
+            }
+            out[(r, c)] = s;
+            out[(c, r)] = s;
+        }
+    }
+    out
+}
+
+/// `B^T x` for an n x 6 `B` and an n-vector: a 6-vector.
+#[inline(always)]
+pub(crate) fn jact_t_mul_k<const N: usize>(b: &JacT, x: &JVec, n: usize) -> Vec6 {
+    let n = size::<N>(n);
+    Vec6::from_fn(|c, _| {
+        let mut s = b[(0, c)] * x[0];
+        for k in 1..n {
+            s += b[(k, c)] * x[k];
+        }
+        s
+    })
+}
+
 /// `B y` for an n x 6 `B` and a 6-vector: an n-vector.
 #[inline]
 pub fn jact_mul(b: &JacT, y: &Vec6, n: usize) -> JVec {
@@ -142,7 +222,7 @@ pub fn jact_mul(b: &JacT, y: &Vec6, n: usize) -> JVec {
 }
 
 #[inline(always)]
-fn jact_mul_k<const N: usize>(b: &JacT, y: &Vec6, n: usize) -> JVec {
+pub(crate) fn jact_mul_k<const N: usize>(b: &JacT, y: &Vec6, n: usize) -> JVec {
     let n = size::<N>(n);
     let mut out = JVec::zeros();
     for r in 0..n {
@@ -175,6 +255,18 @@ fn jmat_mul_k<const N: usize>(m: &JMat, x: &JVec, n: usize) -> JVec {
         }
     }
     out
+}
+
+/// `R I R^T` for a symmetric `I` (an inertia to world axes): `T = R I`, then only the
+/// six entries of the symmetric result, `(T R^T)_ab = T_a . R_b` for `a <= b` (45 + 30
+/// flops instead of 90).
+#[inline(always)]
+pub fn rotate_symmetric(r: &Mat3, i: &Mat3) -> Mat3 {
+    let t = r * i;
+    let e =
+        |a: usize, b: usize| t[(a, 0)] * r[(b, 0)] + t[(a, 1)] * r[(b, 1)] + t[(a, 2)] * r[(b, 2)];
+    let (xx, xy, xz, yy, yz, zz) = (e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2));
+    Mat3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
 }
 
 /// `a . b` over the first `n` entries (nalgebra's summation order).
