@@ -82,15 +82,23 @@ pub(crate) const fn size<const N: usize>(n: usize) -> usize {
 /// the closed-chain KKT system; arms have at most [`MAX_JOINTS`]).
 pub(crate) const MAX_UNROLLED: usize = 12;
 
+/// Whether [`steps`] writes its steps out: natively yes (speed), in wasm32 no (size).
+pub(crate) const UNROLL: bool = !cfg!(target_arch = "wasm32");
+
 /// Runs `$body` for `$j = 0, 1, ..., n - 1` in this order (`rev`: `n - 1, ..., 0`). With the
 /// size fixed at compile time (`$N > 0`, see [`with_n`]) each step is written out with a
 /// constant `$j`, so the loops inside `$body` that run to `$j` have constant trip counts
 /// and LLVM unrolls them (it does not unroll a triangular loop nest on its own); with
 /// `$N == 0` (a size known only at run time) it is the plain loop.
+///
+/// On wasm32 it is always the plain loop ([`UNROLL`]): written out, the steps made the
+/// browser module 42 KB larger (16 KB gzipped), and its download size is a target of
+/// its own. Both forms do the same operations in the same order, so the results are
+/// bit-identical (the browser still equals the native run to the last digit).
 macro_rules! steps {
     ($N:ident, $n:expr, $j:ident => $body:expr) => {{
         const { assert!($N <= $crate::dynamics::spatial::MAX_UNROLLED) };
-        if $N == 0 {
+        if $N == 0 || !$crate::dynamics::spatial::UNROLL {
             for $j in 0..$n {
                 $body
             }
@@ -100,7 +108,7 @@ macro_rules! steps {
     }};
     (rev $N:ident, $n:expr, $j:ident => $body:expr) => {{
         const { assert!($N <= $crate::dynamics::spatial::MAX_UNROLLED) };
-        if $N == 0 {
+        if $N == 0 || !$crate::dynamics::spatial::UNROLL {
             for $j in (0..$n).rev() {
                 $body
             }
