@@ -202,7 +202,6 @@ pub fn gave_up_message(attempts: i64) -> String {
     )
 }
 
-/// Job persistence and coordination.
 /// A store read as a future (see [`JobStore::async_reader`]).
 pub type ReadFuture<'a, T> = Pin<Box<dyn Future<Output = StoreResult<T>> + Send + 'a>>;
 
@@ -212,6 +211,7 @@ pub trait AsyncReader: Send + Sync + 'static {
     fn get(&self, id: u64) -> ReadFuture<'_, Option<JobRecord>>;
 }
 
+/// Job persistence and coordination.
 pub trait JobStore: Send + Sync + 'static {
     /// The status reads on the caller's async runtime, where the driver is async
     /// (PostgreSQL: a status read is then one pool checkout and one round trip, with no
