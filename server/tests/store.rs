@@ -485,6 +485,63 @@ fn concurrent_claims_take_each_item_once(db: Db) {
     assert_eq!(unique, (0..64).collect());
 }
 
+/// Rows any step of the PostgreSQL claim search may produce: it reads its item and stops.
+const CLAIM_ROWS_MAX: u64 = 2;
+
+/// The PostgreSQL claim search reads one item, not the whole queue: with 4096 queued
+/// items of a fresh table (no statistics yet, as after a large sweep is submitted) no
+/// step of its plan produces more than [`CLAIM_ROWS_MAX`] rows (`EXPLAIN ANALYZE`). The
+/// search it replaced, one `state = 'queued' OR (...)` query joined to `jobs`, sorted
+/// all 4096 (a Sort fed by 4096 rows), so a sweep's claims were quadratic.
+#[test]
+fn postgres_claim_reads_one_item_not_the_queue() {
+    let url = common::pg::database();
+    let s = PgStore::connect(&url, 2).unwrap();
+    let a = s.insert(&sweep_job(4096), 1).unwrap();
+    let rows = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let (client, conn) = tokio_postgres::connect(&url, tokio_postgres::NoTls)
+                .await
+                .unwrap();
+            tokio::spawn(conn);
+            // The simple protocol answers in text (the plan is `json`); now = 0.
+            let sql = format!(
+                "EXPLAIN (ANALYZE, FORMAT JSON) WITH {} SELECT job, idx FROM c",
+                coopsim_server::store::PG_CLAIM_SEARCH.replace("$1", "0")
+            );
+            let text = client
+                .simple_query(&sql)
+                .await
+                .unwrap()
+                .into_iter()
+                .find_map(|m| match m {
+                    tokio_postgres::SimpleQueryMessage::Row(r) => r.get(0).map(str::to_owned),
+                    _ => None,
+                })
+                .unwrap();
+            let plan: serde_json::Value = serde_json::from_str(&text).unwrap();
+            // Every node's actual rows per loop, walking the plan tree.
+            fn most(node: &serde_json::Value) -> u64 {
+                let own = node["Actual Rows"].as_u64().unwrap_or(0);
+                node["Plans"]
+                    .as_array()
+                    .map_or(0, |ps| ps.iter().map(most).max().unwrap_or(0))
+                    .max(own)
+            }
+            most(&plan[0]["Plan"])
+        })
+    })
+    .join()
+    .unwrap();
+    assert!(rows <= CLAIM_ROWS_MAX, "a plan step produced {rows} rows");
+    let first = claim(&s, "A", 1).unwrap();
+    assert_eq!((first.job, first.index), (a.id, 0));
+}
+
 macro_rules! both {
     ($($name:ident),* $(,)?) => {
         mod sqlite {

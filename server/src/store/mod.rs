@@ -18,7 +18,7 @@
 mod postgres;
 mod sqlite;
 
-pub use postgres::PgStore;
+pub use postgres::{CLAIM_SEARCH as PG_CLAIM_SEARCH, PgStore};
 pub use sqlite::SqliteStore;
 
 use coopsim_api::{JobError, JobKind, JobStatus, Progress};
@@ -137,8 +137,12 @@ pub(crate) use record_columns;
 
 /// The column counting an item's starts given back by a shutdown (SQLite schema
 /// version 3, PostgreSQL version 2: the same column in both).
-pub(crate) const RELEASED_COLUMN: &str =
-    "ALTER TABLE work_items ADD COLUMN released INTEGER NOT NULL DEFAULT 0;";
+macro_rules! released_column {
+    () => {
+        "ALTER TABLE work_items ADD COLUMN released INTEGER NOT NULL DEFAULT 0;"
+    };
+}
+pub(crate) use released_column;
 
 /// What [`JobStore::start`] did.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,8 +1,8 @@
 //! The embedded SQLite store: one file, one instance (the default of `coopsim serve`).
 
 use super::{
-    Claimed, ClusterCounts, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome,
-    RELEASED_COLUMN, RowStored, Started, StoreError, StoreResult, gave_up_message, record_columns,
+    Claimed, ClusterCounts, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome, RowStored,
+    Started, StoreError, StoreResult, gave_up_message, record_columns, released_column,
 };
 use coopsim_api::{JobError, JobKind, JobStatus, Progress};
 use rusqlite::{Connection, OptionalExtension, Transaction, params};
@@ -90,7 +90,7 @@ FROM jobs j JOIN n ON n.i < (CASE WHEN j.kind = 'sweep'
 WHERE j.status IN ('queued', 'running');
 ",
     ),
-    (3, RELEASED_COLUMN),
+    (3, released_column!()),
 ];
 
 const COLUMNS: &str = record_columns!();
