@@ -185,20 +185,8 @@ impl Controller {
     /// Law (24) (= (20) for Sigma = I) with g_e-hat:
     /// `tau = J^T (W^+ W + V Sigma V^+) K_p e - K_d qd + g_e-hat`.
     /// The force-feedback term `J^T V h_int,c` of (55) is added by the closed-loop
-    /// evaluation, which knows h.
-    pub fn action(
-        &self,
-        model: &ChainModel,
-        data: &ChainData,
-        qd: &ChainVec,
-        state: &ControllerState,
-    ) -> ControlAction {
-        let mut out = ControlAction::default();
-        self.action_into(model, data, qd, state, &mut out);
-        out
-    }
-
-    /// [`Self::action`] written into `out` (the hot path: no copy of the result).
+    /// evaluation, which knows h. Written into `out` (the hot path: no copy of the
+    /// result).
     pub fn action_into(
         &self,
         model: &ChainModel,

@@ -63,6 +63,18 @@ impl Default for JointGeometry {
     }
 }
 
+/// `(sin theta, cos theta, d)` of a DH joint at `q`: the joint variable adds to `theta`
+/// (revolute) or to `d` (prismatic).
+#[inline(always)]
+fn dh_variables(kind: JointType, q: f64, offset: f64, d: f64) -> (f64, f64, f64) {
+    let (theta, d) = match kind {
+        JointType::Revolute => (q + offset, d),
+        JointType::Prismatic => (offset, q + d),
+    };
+    let (st, ct) = theta.sin_cos();
+    (st, ct, d)
+}
+
 /// One joint of the chain.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Joint {
@@ -101,11 +113,7 @@ impl Joint {
                 sin_alpha: sa,
                 ..
             } => {
-                let (theta, d) = match self.kind {
-                    JointType::Revolute => (q + offset, d),
-                    JointType::Prismatic => (offset, q + d),
-                };
-                let (st, ct) = theta.sin_cos();
+                let (st, ct, d) = dh_variables(self.kind, q, offset, d);
                 Frame {
                     rot: Mat3::new(ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca),
                     pos: Vec3::new(a * ct, a * st, d),
@@ -151,11 +159,7 @@ impl Joint {
                 sin_alpha: sa,
                 ..
             } => {
-                let (theta, d) = match self.kind {
-                    JointType::Revolute => (q + offset, d),
-                    JointType::Prismatic => (offset, q + d),
-                };
-                let (st, ct) = theta.sin_cos();
+                let (st, ct, d) = dh_variables(self.kind, q, offset, d);
                 let r = &x.rot;
                 let (c1, c2) = (r.column(1), r.column(2));
                 let c0 = r.column(0) * ct + c1 * st;
