@@ -13,30 +13,30 @@ use crate::model::{ArmModel, JointGeometry, JointType};
 
 /// Kinematic quantities of one arm at one configuration (the "data" of one state).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ArmKinematics {
+pub struct ArmKinematics<T = f64> {
     /// `frames[0] = X_W_B` (the base); `frames[j + 1] = X_W_j`, the frame of body j.
-    pub frames: [Frame; MAX_JOINTS + 1],
+    pub frames: [Frame<T>; MAX_JOINTS + 1],
     /// A point on joint j's axis, world [m]; `point[n]` is the last body's frame origin.
-    pub point: [Vec3; MAX_JOINTS + 1],
+    pub point: [Vec3<T>; MAX_JOINTS + 1],
     /// Unit axis of joint j, world.
-    pub axis: [Vec3; MAX_JOINTS],
+    pub axis: [Vec3<T>; MAX_JOINTS],
     /// `X_W_T`: the tool frame (the paper's end effector).
-    pub tool: Frame,
+    pub tool: Frame<T>,
     /// Centres of mass of the bodies, world [m].
-    pub com: [Vec3; MAX_JOINTS],
+    pub com: [Vec3<T>; MAX_JOINTS],
     /// Body inertias about their centres of mass, world axes [kg m^2].
-    pub inertia: [Mat3; MAX_JOINTS],
+    pub inertia: [Mat3<T>; MAX_JOINTS],
     /// Geometric Jacobian of the tool origin, rows [linear; angular], world axes (6 x n).
-    pub jacobian: Jac,
+    pub jacobian: Jac<T>,
 }
 
-impl Default for ArmKinematics {
+impl<T: Real> Default for ArmKinematics<T> {
     fn default() -> Self {
         Self {
-            frames: [Frame::IDENTITY; MAX_JOINTS + 1],
+            frames: [Frame::identity(); MAX_JOINTS + 1],
             point: [Vec3::zeros(); MAX_JOINTS + 1],
             axis: [Vec3::zeros(); MAX_JOINTS],
-            tool: Frame::IDENTITY,
+            tool: Frame::identity(),
             com: [Vec3::zeros(); MAX_JOINTS],
             inertia: [Mat3::zeros(); MAX_JOINTS],
             jacobian: Jac::zeros(),
@@ -44,17 +44,32 @@ impl Default for ArmKinematics {
     }
 }
 
+impl<T: Real> ArmKinematics<T> {
+    /// Lane `k`'s kinematics.
+    pub fn lane(&self, k: usize) -> ArmKinematics {
+        ArmKinematics {
+            frames: self.frames.map(|f| f.lane(k)),
+            point: self.point.map(|p| lane_of(&p, k)),
+            axis: self.axis.map(|p| lane_of(&p, k)),
+            tool: self.tool.lane(k),
+            com: self.com.map(|p| lane_of(&p, k)),
+            inertia: self.inertia.map(|m| lane_of(&m, k)),
+            jacobian: lane_of(&self.jacobian, k),
+        }
+    }
+}
+
 /// Forward kinematics: body frames, joint axes and points, tool frame, centres of mass and
 /// inertias in world axes, and the geometric Jacobian `J` (`v = [p_dot; omega] = J q_dot`;
 /// revolute column `[z x (p - o); z]`, prismatic `[z; 0]`).
-pub fn forward_kinematics(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
-    with_n!(model.n, N => fk::<N>(model, q, kin))
+pub fn forward_kinematics<T: Real>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinematics<T>) {
+    with_n!(model.n, N => fk::<T, N>(model, q, kin))
 }
 
 #[inline(always)]
-fn fk<const N: usize>(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
+fn fk<T: Real, const N: usize>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinematics<T>) {
     let n = size::<N>(model.n);
-    let mut x = model.base;
+    let mut x = Frame::<T>::lift(&model.base);
     kin.frames[0] = x;
     // Joint steps written out at compile-time n (`steps`): measured to pay here, in `crba`
     // and in `rnea_k`'s inward pass, not in its outward pass (BENCHMARKS.md, issue 11).
@@ -62,11 +77,11 @@ fn fk<const N: usize>(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
         x = model.joints[j].advance(&x, q[j]);
         kin.frames[j + 1] = x;
         let body = &model.bodies[j];
-        kin.com[j] = x.transform_point(&body.com);
-        kin.inertia[j] = rotate_symmetric(&x.rot, &body.inertia);
+        kin.com[j] = x.transform_point(&T::lift(&body.com));
+        kin.inertia[j] = rotate_symmetric(&x.rot, &T::lift(&body.inertia));
     });
     kin.point[n] = x.pos;
-    kin.tool = x.compose(&model.tool);
+    kin.tool = x.compose(&Frame::lift(&model.tool));
     let p = kin.tool.pos;
     steps!(N, n, j => {
         // A DH joint moves about the z axis of the frame before it; a joint in AxisZ form
@@ -80,7 +95,7 @@ fn fk<const N: usize>(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
         kin.point[j] = o;
         let column = match model.joints[j].kind {
             JointType::Revolute => vec6(&z.cross(&(p - o)), &z),
-            JointType::Prismatic => vec6(&z, &Vec3::zeros()),
+            JointType::Prismatic => vec6(&z, &Vec3::<T>::zeros()),
         };
         kin.jacobian.fixed_view_mut::<6, 1>(0, j).copy_from(&column);
     });
@@ -96,30 +111,31 @@ fn fk<const N: usize>(model: &ArmModel, q: &JVec, kin: &mut ArmKinematics) {
 /// prismatic `a += z_j qdd_j + 2 w x z_j qd_j`; then `a_{o_{j+1}} = a_{o_j} + wd_j x r +
 /// w_j x (w_j x r)`. Inward: Newton and Euler about the joint point, `tau_j = z_j . n_j`
 /// (revolute) or `z_j . f_j` (prismatic).
-pub fn rnea(
+pub fn rnea<T: Real>(
     model: &ArmModel,
-    kin: &ArmKinematics,
-    qd: &JVec,
-    qdd: &JVec,
+    kin: &ArmKinematics<T>,
+    qd: &JVec<T>,
+    qdd: &JVec<T>,
     gravity: &Vec3,
-) -> (JVec, Vec6) {
-    with_n!(model.n, N => rnea_k::<N>(model, kin, qd, qdd, gravity))
+) -> (JVec<T>, Vec6<T>) {
+    with_n!(model.n, N => rnea_k::<T, N>(model, kin, qd, qdd, gravity))
 }
 
 #[inline(always)]
-fn rnea_k<const N: usize>(
+fn rnea_k<T: Real, const N: usize>(
     model: &ArmModel,
-    kin: &ArmKinematics,
-    qd: &JVec,
-    qdd: &JVec,
+    kin: &ArmKinematics<T>,
+    qd: &JVec<T>,
+    qdd: &JVec<T>,
     gravity: &Vec3,
-) -> (JVec, Vec6) {
+) -> (JVec<T>, Vec6<T>) {
     let n = size::<N>(model.n);
-    let mut w = Vec3::zeros();
-    let mut wd = Vec3::zeros();
-    let mut a = Vec3::zeros();
-    let mut force = [Vec3::zeros(); MAX_JOINTS];
-    let mut moment = [Vec3::zeros(); MAX_JOINTS];
+    let gravity = T::lift(gravity);
+    let mut w = Vec3::<T>::zeros();
+    let mut wd = Vec3::<T>::zeros();
+    let mut a = Vec3::<T>::zeros();
+    let mut force = [Vec3::<T>::zeros(); MAX_JOINTS];
+    let mut moment = [Vec3::<T>::zeros(); MAX_JOINTS];
     for j in 0..n {
         let z = kin.axis[j];
         let zqd = z * qd[j];
@@ -129,7 +145,7 @@ fn rnea_k<const N: usize>(
                 w += zqd;
             }
             JointType::Prismatic => {
-                a += z * qdd[j] + w.cross(&zqd) * 2.0;
+                a += z * qdd[j] + w.cross(&zqd) * T::splat(2.0);
             }
         }
         let r = kin.point[j + 1] - kin.point[j];
@@ -137,15 +153,15 @@ fn rnea_k<const N: usize>(
         let rc = kin.com[j] - kin.point[j + 1];
         let ac = a + wd.cross(&rc) + w.cross(&w.cross(&rc));
         let body = &model.bodies[j];
-        force[j] = body.mass * (ac - gravity);
+        force[j] = (ac - gravity) * T::splat(body.mass);
         let iw = kin.inertia[j] * w;
         moment[j] = kin.inertia[j] * wd + w.cross(&iw);
     }
     let rt = kin.tool.pos - kin.point[n];
     let a_tool = a + wd.cross(&rt) + w.cross(&w.cross(&rt));
-    let mut tau = JVec::zeros();
-    let mut f = Vec3::zeros();
-    let mut nm = Vec3::zeros();
+    let mut tau = JVec::<T>::zeros();
+    let mut f = Vec3::<T>::zeros();
+    let mut nm = Vec3::<T>::zeros();
     steps!(rev N, n, j => {
         let o = kin.point[j];
         // nm is the moment about point j+1; shift it to point j, add body j's own terms.
@@ -169,41 +185,42 @@ fn rnea_k<const N: usize>(
 /// about the world origin `f_j = m l_j + a_j x h`, `n_j = I_0 a_j + h x l_j` (its spatial
 /// inertia times `s_j`, Featherstone, *Rigid Body Dynamics Algorithms*, 2008, §6.2); its
 /// projection on joint `i <= j` is `M_ij = s_i . [f_j; n_j] = l_i . f_j + a_i . n_j`.
-pub fn mass_matrix(model: &ArmModel, kin: &ArmKinematics) -> JMat {
-    let mut m = JMat::zeros();
+pub fn mass_matrix<T: Real>(model: &ArmModel, kin: &ArmKinematics<T>) -> JMat<T> {
+    let mut m = JMat::<T>::zeros();
     mass_matrix_into(model, kin, &mut m);
     m
 }
 
 /// [`mass_matrix`] written into `m` (its top-left n x n block; the rest untouched).
-pub fn mass_matrix_into(model: &ArmModel, kin: &ArmKinematics, m: &mut JMat) {
-    let mut g = JVec::zeros();
-    with_n!(model.n, N => crba::<N>(model, kin, &Vec3::zeros(), m, &mut g))
+pub fn mass_matrix_into<T: Real>(model: &ArmModel, kin: &ArmKinematics<T>, m: &mut JMat<T>) {
+    let mut g = JVec::<T>::zeros();
+    with_n!(model.n, N => crba::<T, N>(model, kin, &Vec3::zeros(), m, &mut g))
 }
 
 /// [`mass_matrix_into`] and the gravity torque `g(q)` of the true model ([`gravity_torque`]
 /// with unit mass scales, the same bits) in one pass: the recursion accumulates the
 /// composites' mass and first moment that `g(q)` needs anyway.
-pub fn mass_matrix_and_gravity_into(
+pub fn mass_matrix_and_gravity_into<T: Real>(
     model: &ArmModel,
-    kin: &ArmKinematics,
+    kin: &ArmKinematics<T>,
     gravity: &Vec3,
-    m: &mut JMat,
-    g: &mut JVec,
+    m: &mut JMat<T>,
+    g: &mut JVec<T>,
 ) {
-    with_n!(model.n, N => crba::<N>(model, kin, gravity, m, g))
+    with_n!(model.n, N => crba::<T, N>(model, kin, gravity, m, g))
 }
 
 #[inline(always)]
-fn crba<const N: usize>(
+fn crba<T: Real, const N: usize>(
     model: &ArmModel,
-    kin: &ArmKinematics,
+    kin: &ArmKinematics<T>,
     gravity: &Vec3,
-    m: &mut JMat,
-    g: &mut JVec,
+    m: &mut JMat<T>,
+    g: &mut JVec<T>,
 ) {
     let n = size::<N>(model.n);
-    let mut axes = [(Vec3::zeros(), Vec3::zeros()); MAX_JOINTS];
+    let gravity = &T::lift(gravity);
+    let mut axes = [(Vec3::<T>::zeros(), Vec3::<T>::zeros()); MAX_JOINTS];
     for (j, s) in axes.iter_mut().enumerate().take(n) {
         let z = kin.axis[j];
         *s = match model.joints[j].kind {
@@ -213,18 +230,19 @@ fn crba<const N: usize>(
     }
     // Composite: mass, first moment sum(m c), inertia about the world origin.
     let mut mass = 0.0;
-    let mut first = Vec3::zeros();
-    let mut inertia_o = Mat3::zeros();
+    let mut first = Vec3::<T>::zeros();
+    let mut inertia_o = Mat3::<T>::zeros();
     // Columns written out at compile-time n (`steps`), so the triangular `0..=j` unrolls.
     steps!(rev N, n, j => {
         let body = &model.bodies[j];
         let c = kin.com[j];
+        let body_mass = T::splat(body.mass);
         mass += body.mass;
-        first += body.mass * c;
-        inertia_o +=
-            kin.inertia[j] + body.mass * (c.norm_squared() * Mat3::identity() - c * c.transpose());
+        first += c * body_mass;
+        inertia_o += kin.inertia[j]
+            + (Mat3::<T>::identity() * c.dot(&c) - c * c.transpose()) * body_mass;
         let (l, a) = &axes[j];
-        let f = l * mass + a.cross(&first);
+        let f = l * T::splat(mass) + a.cross(&first);
         let n0 = inertia_o * a + first.cross(l);
         for i in 0..=j {
             let (li, ai) = &axes[i];
@@ -236,7 +254,7 @@ fn crba<const N: usize>(
             model.joints[j].kind,
             &kin.axis[j],
             &kin.point[j],
-            mass,
+            T::splat(mass),
             &first,
             gravity,
         );
@@ -247,16 +265,16 @@ fn crba<const N: usize>(
 /// `first`): `z_j . ((first - mass o_j) x (-gravity))` (revolute), `-mass z_j . gravity`
 /// (prismatic).
 #[inline(always)]
-fn gravity_row(
+fn gravity_row<T: Real>(
     kind: JointType,
-    z: &Vec3,
-    o: &Vec3,
-    mass: f64,
-    first: &Vec3,
-    gravity: &Vec3,
-) -> f64 {
+    z: &Vec3<T>,
+    o: &Vec3<T>,
+    mass: T,
+    first: &Vec3<T>,
+    gravity: &Vec3<T>,
+) -> T {
     match kind {
-        JointType::Revolute => z.dot(&(first - mass * o).cross(&(-gravity))),
+        JointType::Revolute => z.dot(&(first - o * mass).cross(&(-gravity))),
         JointType::Prismatic => z.dot(&(-gravity * mass)),
     }
 }
@@ -266,30 +284,31 @@ fn gravity_row(
 ///
 /// `g_j = z_j . ((sum_{k>=j} s_k m_k c_k - m_sub o_j) x (-gravity))` (revolute),
 /// `g_j = -m_sub z_j . gravity` (prismatic).
-pub fn gravity_torque(
+pub fn gravity_torque<T: Real>(
     model: &ArmModel,
-    kin: &ArmKinematics,
+    kin: &ArmKinematics<T>,
     gravity: &Vec3,
-    mass_scale: &JVec,
-) -> JVec {
-    with_n!(model.n, N => gravity_k::<N>(model, kin, gravity, mass_scale))
+    mass_scale: &JVec<T>,
+) -> JVec<T> {
+    with_n!(model.n, N => gravity_k::<T, N>(model, kin, gravity, mass_scale))
 }
 
 #[inline(always)]
-fn gravity_k<const N: usize>(
+fn gravity_k<T: Real, const N: usize>(
     model: &ArmModel,
-    kin: &ArmKinematics,
+    kin: &ArmKinematics<T>,
     gravity: &Vec3,
-    mass_scale: &JVec,
-) -> JVec {
+    mass_scale: &JVec<T>,
+) -> JVec<T> {
     let n = size::<N>(model.n);
-    let mut tau = JVec::zeros();
-    let mut mass = 0.0;
-    let mut first = Vec3::zeros();
+    let gravity = &T::lift(gravity);
+    let mut tau = JVec::<T>::zeros();
+    let mut mass = T::zero();
+    let mut first = Vec3::<T>::zeros();
     for j in (0..n).rev() {
-        let m = model.bodies[j].mass * mass_scale[j];
+        let m = mass_scale[j] * model.bodies[j].mass;
         mass += m;
-        first += m * kin.com[j];
+        first += kin.com[j] * m;
         tau[j] = gravity_row(
             model.joints[j].kind,
             &kin.axis[j],

@@ -81,13 +81,13 @@ impl ChainModel {
 
     /// Arm `i`'s part of a stacked joint vector.
     #[inline]
-    pub fn part(&self, v: &ChainVec, i: usize) -> JVec {
+    pub fn part<T: Real>(&self, v: &ChainVec<T>, i: usize) -> JVec<T> {
         arm_part(v, self.offset(i), self.arms[i].n)
     }
 
     /// `[a; b]` stacked.
     #[inline]
-    pub fn stack(&self, a: &JVec, b: &JVec) -> ChainVec {
+    pub fn stack<T: Real>(&self, a: &JVec<T>, b: &JVec<T>) -> ChainVec<T> {
         stack_arms(a, self.arms[0].n, b, self.arms[1].n)
     }
 
@@ -97,44 +97,45 @@ impl ChainModel {
     }
 }
 
-/// Everything computed at one state (positions and velocities), grouped by stage.
+/// Everything computed at one state (positions and velocities), grouped by stage; over
+/// the scalar `T` ([`Real`]): one run's state, or one per lane of a batch.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ChainData {
+pub struct ChainData<T = f64> {
     // --- kinematics (positions) ---
-    pub kin: [ArmKinematics; 2],
+    pub kin: [ArmKinematics<T>; 2],
     /// `X_W_O` from arm 1.
-    pub object: Frame,
+    pub object: Frame<T>,
     /// Virtual sticks r_i = p_i - p_o.
-    pub grasp: Grasp,
+    pub grasp: Grasp<T>,
     /// Constraint violation `c` of arm 2: [p_2 - p_2*; rotation vector of R_2 R_2*^T].
-    pub drift: Vec6,
+    pub drift: Vec6<T>,
     // --- velocities ---
     /// Tool twists v_i = J_i qd_i.
-    pub v_ee: [Vec6; 2],
+    pub v_ee: [Vec6<T>; 2],
     /// Object twist at the object point (from arm 1).
-    pub v_o: Vec6,
+    pub v_o: Vec6<T>,
     /// Constraint velocity `c' = v_2 - G_2^T v_o`.
-    pub drift_rate: Vec6,
+    pub drift_rate: Vec6<T>,
     // --- dynamics terms (per arm, n_i joints) ---
-    pub mass: [JMat; 2],
+    pub mass: [JMat<T>; 2],
     /// `C qd + g` per arm.
-    pub bias: [JVec; 2],
+    pub bias: [JVec<T>; 2],
     /// `g(q)` per arm (true model).
-    pub gravity_torque: [JVec; 2],
+    pub gravity_torque: [JVec<T>; 2],
     /// `Jdot qd` per arm.
-    pub jdot_qd: [Vec6; 2],
+    pub jdot_qd: [Vec6<T>; 2],
     /// Joints of each arm (copied from the model by the positions stage).
     pub n: [usize; 2],
     // --- KKT stage ---
     /// The factorised KKT system ([`update_kkt`]).
-    pub kkt: ChainFactor,
+    pub kkt: ChainFactor<T>,
 }
 
-impl Default for ChainData {
+impl<T: Real> Default for ChainData<T> {
     fn default() -> Self {
         Self {
             kin: [ArmKinematics::default(); 2],
-            object: Frame::IDENTITY,
+            object: Frame::identity(),
             grasp: Grasp::default(),
             drift: Vec6::zeros(),
             v_ee: [Vec6::zeros(); 2],
@@ -150,10 +151,10 @@ impl Default for ChainData {
     }
 }
 
-impl ChainData {
+impl<T: Real> ChainData<T> {
     /// `J x` for a stacked joint vector: the 12 tool twists.
     #[inline]
-    pub fn j(&self, x: &ChainVec) -> Vec12 {
+    pub fn j(&self, x: &ChainVec<T>) -> Vec12<T> {
         let [n1, n2] = self.n;
         stack(
             &jac_mul(&self.kin[0].jacobian, &arm_part(x, 0, n1), n1),
@@ -163,7 +164,7 @@ impl ChainData {
 
     /// `J^T y` for a stacked 12-vector of wrenches: a stacked joint vector.
     #[inline]
-    pub fn j_t(&self, y: &Vec12) -> ChainVec {
+    pub fn j_t(&self, y: &Vec12<T>) -> ChainVec<T> {
         let [a, b] = halves(y);
         let [n1, n2] = self.n;
         stack_arms(
@@ -175,30 +176,55 @@ impl ChainData {
     }
 
     /// Position of tool i [m].
-    pub fn p(&self, i: usize) -> Vec3 {
+    pub fn p(&self, i: usize) -> Vec3<T> {
         self.kin[i].tool.pos
+    }
+
+    /// Lane `k`'s kinematics, velocities and dynamics terms, as one run's data (the KKT
+    /// factor is not carried over: it stays default).
+    pub fn lane(&self, k: usize) -> ChainData {
+        ChainData {
+            kin: self.kin.map(|a| a.lane(k)),
+            object: self.object.lane(k),
+            grasp: self.grasp.lane(k),
+            drift: lane_of(&self.drift, k),
+            v_ee: self.v_ee.map(|v| lane_of(&v, k)),
+            v_o: lane_of(&self.v_o, k),
+            drift_rate: lane_of(&self.drift_rate, k),
+            mass: self.mass.map(|m| lane_of(&m, k)),
+            bias: self.bias.map(|v| lane_of(&v, k)),
+            gravity_torque: self.gravity_torque.map(|v| lane_of(&v, k)),
+            jdot_qd: self.jdot_qd.map(|v| lane_of(&v, k)),
+            n: self.n,
+            kkt: ChainFactor::default(),
+        }
     }
 }
 
+/// The rotation part of the drift: the rotation vector of `R_2 R_2*^T` (quaternions with
+/// their sign choices, so evaluated per lane in `f64`).
+fn drift_rotation(r2: &Mat3, target: &Mat3) -> Vec3 {
+    let rot_err = positive_scalar(matrix_to_quat(r2) * matrix_to_quat(target).conjugate());
+    rotation_vector(&rot_err)
+}
+
 /// Positions stage: forward kinematics, object pose, virtual sticks and drift.
-pub fn update_positions(model: &ChainModel, q: &ChainVec, data: &mut ChainData) {
+pub fn update_positions<T: Real>(model: &ChainModel, q: &ChainVec<T>, data: &mut ChainData<T>) {
     data.n = model.n();
     forward_kinematics(&model.arms[0], &model.part(q, 0), &mut data.kin[0]);
     forward_kinematics(&model.arms[1], &model.part(q, 1), &mut data.kin[1]);
-    data.object = data.kin[0].tool.compose(&model.grasps_inv[0]);
+    data.object = data.kin[0].tool.compose(&Frame::lift(&model.grasps_inv[0]));
     let p_o = data.object.pos;
     data.grasp = Grasp::new(data.kin[0].tool.pos - p_o, data.kin[1].tool.pos - p_o);
-    let target = data.object.compose(&model.grasps[1]);
-    let rot_err = positive_scalar(data.kin[1].tool.quat() * target.quat().conjugate());
-    data.drift = vec6(
-        &(data.kin[1].tool.pos - target.pos),
-        &rotation_vector(&rot_err),
-    );
+    let target = data.object.compose(&Frame::lift(&model.grasps[1]));
+    let (r2, rt) = (&data.kin[1].tool.rot, &target.rot);
+    let rotation = T::gather(|k| drift_rotation(&lane_of(r2, k), &lane_of(rt, k)));
+    data.drift = vec6(&(data.kin[1].tool.pos - target.pos), &rotation);
 }
 
 /// Velocities and dynamics stage (after [`update_positions`]): twists, `M`, `C qd + g`,
 /// `g`, `Jdot qd`.
-pub fn update_dynamics(model: &ChainModel, qd: &ChainVec, data: &mut ChainData) {
+pub fn update_dynamics<T: Real>(model: &ChainModel, qd: &ChainVec<T>, data: &mut ChainData<T>) {
     for i in 0..2 {
         let arm = &model.arms[i];
         let kin = &data.kin[i];
@@ -211,7 +237,7 @@ pub fn update_dynamics(model: &ChainModel, qd: &ChainVec, data: &mut ChainData) 
             &mut data.mass[i],
             &mut data.gravity_torque[i],
         );
-        let (bias, jdot_qd) = rnea(arm, kin, &qd_i, &JVec::zeros(), &model.gravity);
+        let (bias, jdot_qd) = rnea(arm, kin, &qd_i, &JVec::<T>::zeros(), &model.gravity);
         data.bias[i] = bias;
         data.jdot_qd[i] = jdot_qd;
     }
@@ -220,14 +246,24 @@ pub fn update_dynamics(model: &ChainModel, qd: &ChainVec, data: &mut ChainData) 
 }
 
 /// The solved closed-chain accelerations and contact wrenches.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ChainAccel {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChainAccel<T = f64> {
     /// Joint accelerations [rad/s^2, m/s^2], stacked.
-    pub qdd: ChainVec,
+    pub qdd: ChainVec<T>,
     /// Object acceleration [p_o_ddot; omega_o_dot] at the object point.
-    pub vo_dot: Vec6,
+    pub vo_dot: Vec6<T>,
     /// Contact wrenches h_i that arm i applies on the object, at tool origin i [N, N m].
-    pub h: Vec12,
+    pub h: Vec12<T>,
+}
+
+impl<T: Real> Default for ChainAccel<T> {
+    fn default() -> Self {
+        Self {
+            qdd: ChainVec::zeros(),
+            vo_dot: Vec6::zeros(),
+            h: Vec12::zeros(),
+        }
+    }
 }
 
 /// Why the KKT system could not be factorised.
@@ -242,27 +278,50 @@ pub enum SingularChain {
 }
 
 /// The factorised KKT system at one state; solving it for several torques is cheap.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ChainFactor {
-    chol_m: [Cholesky<MAX_JOINTS>; 2],
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChainFactor<T = f64> {
+    chol_m: [Cholesky<MAX_JOINTS, T>; 2],
     /// `U_i = L_i^-1 J_i^T` (n_i x 6), `M_i = L_i L_i^T`.
-    l_inv_jt: [JacT; 2],
-    chol_a: Cholesky<12>,
+    l_inv_jt: [JacT<T>; 2],
+    chol_a: Cholesky<12, T>,
     /// `-W^T M_o^-1 (g_o + C_o v_o) ... ` part of the right-hand side independent of tau.
-    rhs_const: Vec12,
+    rhs_const: Vec12<T>,
     /// `M_o^-1 b_o` with `b_o = -(g_o + C_o v_o)`.
-    mo_inv_bo: Vec6,
+    mo_inv_bo: Vec6<T>,
     mo_inv_lin: f64,
-    mo_inv_ang: Mat3,
+    mo_inv_ang: Mat3<T>,
     /// `F qd + C qd + g` per arm.
-    passive: [JVec; 2],
+    passive: [JVec<T>; 2],
+    /// Lanes whose factorisation failed (bit k: lane k), and why.
+    faults: u32,
+    fault_cause: [SingularChain; MAX_LANES],
+}
+
+impl<T: Real> Default for ChainFactor<T> {
+    fn default() -> Self {
+        Self {
+            chol_m: [Cholesky::default(); 2],
+            l_inv_jt: [JacT::zeros(); 2],
+            chol_a: Cholesky::default(),
+            rhs_const: Vec12::zeros(),
+            mo_inv_bo: Vec6::zeros(),
+            mo_inv_lin: 0.0,
+            mo_inv_ang: Mat3::zeros(),
+            passive: [JVec::zeros(); 2],
+            faults: 0,
+            fault_cause: [SingularChain::Constraint; MAX_LANES],
+        }
+    }
 }
 
 /// KKT stage (after [`update_dynamics`]): factorises the KKT system into `data.kkt`.
-pub fn update_kkt(
+///
+/// Lanes are factorised independently: the error names the lowest failed lane's cause,
+/// and [`ChainFactor::fault`] each lane's; the other lanes' factors are valid.
+pub fn update_kkt<T: Real>(
     model: &ChainModel,
-    qd: &ChainVec,
-    data: &mut ChainData,
+    qd: &ChainVec<T>,
+    data: &mut ChainData<T>,
 ) -> Result<(), SingularChain> {
     let ChainData {
         kin,
@@ -292,22 +351,26 @@ pub fn update_kkt(
 }
 
 /// The stage outputs the KKT factorisation reads.
-struct Stages<'a> {
-    kin: &'a [ArmKinematics; 2],
-    object: &'a Frame,
-    grasp: &'a Grasp,
-    drift: &'a Vec6,
-    v_o: &'a Vec6,
-    drift_rate: &'a Vec6,
-    mass: &'a [JMat; 2],
-    bias: &'a [JVec; 2],
-    jdot_qd: &'a [Vec6; 2],
+struct Stages<'a, T> {
+    kin: &'a [ArmKinematics<T>; 2],
+    object: &'a Frame<T>,
+    grasp: &'a Grasp<T>,
+    drift: &'a Vec6<T>,
+    v_o: &'a Vec6<T>,
+    drift_rate: &'a Vec6<T>,
+    mass: &'a [JMat<T>; 2],
+    bias: &'a [JVec<T>; 2],
+    jdot_qd: &'a [Vec6<T>; 2],
 }
 
-impl ChainFactor {
+impl<T: Real> ChainFactor<T> {
     /// Factorises the KKT system at the state in `data` (positions and dynamics stages
     /// done). The simulation uses [`update_kkt`], which factorises in place.
-    pub fn new(model: &ChainModel, qd: &ChainVec, data: &ChainData) -> Result<Self, SingularChain> {
+    pub fn new(
+        model: &ChainModel,
+        qd: &ChainVec<T>,
+        data: &ChainData<T>,
+    ) -> Result<Self, SingularChain> {
         let mut f = Self::default();
         f.update(
             model,
@@ -330,36 +393,40 @@ impl ChainFactor {
     fn update(
         &mut self,
         model: &ChainModel,
-        qd: &ChainVec,
-        data: &Stages,
+        qd: &ChainVec<T>,
+        data: &Stages<T>,
     ) -> Result<(), SingularChain> {
         let n = model.n();
-        let mut jminv_jt = [Mat6::zeros(); 2];
+        self.faults = 0;
+        let mut jminv_jt = [Mat6::<T>::zeros(); 2];
         for i in 0..2 {
             let (mass, jac) = (&data.mass[i], &data.kin[i].jacobian);
-            jminv_jt[i] =
-                with_n!(n[i], N => self.update_arm::<N>(i, mass, jac, n[i])).map_err(|e| {
-                    SingularChain::MassMatrix {
-                        arm: i,
-                        joint: e.index,
-                    }
-                })?;
+            let (block, factored) = with_n!(n[i], N => self.update_arm::<N>(i, mass, jac, n[i]));
+            jminv_jt[i] = block;
+            if let Err(e) = factored {
+                let chol = self.chol_m[i];
+                self.record_faults(e.lanes, |k| SingularChain::MassMatrix {
+                    arm: i,
+                    joint: chol.fault(k).map_or(e.index, |f| f.index),
+                });
+            }
         }
         let obj = &model.object;
         let r_o = data.object.rot;
         let mo_inv_lin = 1.0 / obj.mass;
-        let mo_inv_ang = r_o * obj.inertia_inv * r_o.transpose();
-        let inertia_w = r_o * obj.inertia * r_o.transpose();
+        let mo_inv_ang = r_o * T::lift(&obj.inertia_inv) * r_o.transpose();
+        let inertia_w = r_o * T::lift(&obj.inertia) * r_o.transpose();
         // A = blockdiag(J_i M_i^-1 J_i^T) + W^T M_o^-1 W, with the object block written out:
         // G_i^T M_o^-1 G_j = [[a I - S_i B S_j, -S_i B], [B S_j, B]], M_o^-1 = diag(a I, B).
-        let mut a = Mat12::zeros();
+        let mut a = Mat12::<T>::zeros();
         let s = [skew(&data.grasp.r[0]), skew(&data.grasp.r[1])];
         let b_s = [mo_inv_ang * s[0], mo_inv_ang * s[1]];
         for i in 0..2 {
             let s_b = s[i] * mo_inv_ang;
             for j in 0..2 {
                 let (r, c) = (6 * i, 6 * j);
-                let top_left = Mat3::from_diagonal_element(mo_inv_lin) - s[i] * b_s[j];
+                let top_left =
+                    Mat3::<T>::from_diagonal_element(T::splat(mo_inv_lin)) - s[i] * b_s[j];
                 a.fixed_view_mut::<3, 3>(r, c).copy_from(&top_left);
                 a.fixed_view_mut::<3, 3>(r, c + 3).copy_from(&(-s_b));
                 a.fixed_view_mut::<3, 3>(r + 3, c).copy_from(&b_s[j]);
@@ -371,56 +438,85 @@ impl ChainFactor {
             let mut view = a.fixed_view_mut::<6, 6>(6 * i, 6 * i);
             view += block;
         }
-        self.chol_a
-            .factor_n(&a, 12)
-            .map_err(|_| SingularChain::Constraint)?;
+        if let Err(e) = self.chol_a.factor_n(&a, 12) {
+            self.record_faults(e.lanes, |_| SingularChain::Constraint);
+        }
         // Object side: b_o = -(g_o + C_o v_o), g_o = [-m g; 0], C_o v_o = [0; w x (I w)].
         let omega = ang(data.v_o);
         let b_o = -vec6(
-            &(-obj.mass * model.gravity),
+            &T::lift(&(-obj.mass * model.gravity)),
             &omega.cross(&(inertia_w * omega)),
         );
-        let mo_inv_bo = vec6(&(lin(&b_o) * mo_inv_lin), &(mo_inv_ang * ang(&b_o)));
+        let mo_inv_bo = vec6(
+            &(lin(&b_o) * T::splat(mo_inv_lin)),
+            &(mo_inv_ang * ang(&b_o)),
+        );
         // Constraint side: gamma_i = -Jdot_i qd_i + [w x (w x r_i); 0] - stabilisation.
-        let mut gamma = Vec12::zeros();
+        let mut gamma = Vec12::<T>::zeros();
         for i in 0..2 {
             let r = data.grasp.r[i];
-            let centripetal = vec6(&omega.cross(&omega.cross(&r)), &Vec3::zeros());
+            let centripetal = vec6(&omega.cross(&omega.cross(&r)), &Vec3::<T>::zeros());
             gamma
                 .fixed_rows_mut::<6>(6 * i)
                 .copy_from(&(centripetal - data.jdot_qd[i]));
         }
         let rate = model.stabilization.baumgarte_rate;
         if rate > 0.0 {
-            let stab = data.drift_rate * (2.0 * rate) + data.drift * (rate * rate);
+            let stab = data.drift_rate * T::splat(2.0 * rate) + data.drift * T::splat(rate * rate);
             let mut g2 = gamma.fixed_rows_mut::<6>(6);
             g2 -= stab;
         }
         self.rhs_const = -data.grasp.w_t(&mo_inv_bo) - gamma;
         for i in 0..2 {
-            let f = model.arms[i].friction.component_mul(&model.part(qd, i));
+            let f = T::lift(&model.arms[i].friction).component_mul(&model.part(qd, i));
             self.passive[i] = data.bias[i] + f;
         }
         self.mo_inv_bo = mo_inv_bo;
         self.mo_inv_lin = mo_inv_lin;
         self.mo_inv_ang = mo_inv_ang;
-        Ok(())
+        match self.fault(self.faults.trailing_zeros() as usize) {
+            Some(cause) => Err(cause),
+            None => Ok(()),
+        }
+    }
+
+    /// Notes `cause(k)` for each lane `k` in `lanes` that has not failed already (the
+    /// first failure of a lane is its cause, as in the scalar run, which stops there).
+    #[cold]
+    fn record_faults(&mut self, lanes: u32, cause: impl Fn(usize) -> SingularChain) {
+        for k in 0..T::LANES {
+            if lanes & !self.faults & (1 << k) != 0 {
+                self.fault_cause[k] = cause(k);
+            }
+        }
+        self.faults |= lanes;
+    }
+
+    /// Lane `k`'s failure in the last factorisation, if it failed (lane 0 for one run).
+    pub fn fault(&self, k: usize) -> Option<SingularChain> {
+        (k < MAX_LANES && self.faults & (1 << k) != 0).then(|| self.fault_cause[k])
+    }
+
+    /// The lanes whose last factorisation failed (bit k: lane k).
+    pub fn faults(&self) -> u32 {
+        self.faults
     }
 
     /// Arm `i`'s blocks of the factorisation, with its size `N` fixed at compile time (see
     /// [`with_n`]): `M_i = L_i L_i^T`, `U_i = L_i^-1 J_i^T` (column by column; a column of
-    /// `J_i^T` is a row of `J_i`), and the returned `J_i M_i^-1 J_i^T = U_i^T U_i`.
+    /// `J_i^T` is a row of `J_i`), and the returned `J_i M_i^-1 J_i^T = U_i^T U_i`, with
+    /// the factorisation's outcome (a failed lane's blocks are meaningless, never used).
     #[inline(always)]
     fn update_arm<const N: usize>(
         &mut self,
         i: usize,
-        mass: &JMat,
-        jac: &Jac,
+        mass: &JMat<T>,
+        jac: &Jac<T>,
         n: usize,
-    ) -> Result<Mat6, NotPositiveDefinite> {
+    ) -> (Mat6<T>, Result<(), NotPositiveDefinite>) {
         let n = size::<N>(n);
         let chol = &mut self.chol_m[i];
-        chol.factor::<N>(mass, n)?;
+        let factored = chol.factor::<N>(mass, n);
         let u = &mut self.l_inv_jt[i];
         for c in 0..6 {
             let mut col = u.column_mut(c);
@@ -429,31 +525,31 @@ impl ChainFactor {
             }
             chol.forward::<N>(column_array(u, c));
         }
-        Ok(jact_gram_k::<N>(u, n))
+        (jact_gram_k::<T, N>(u, n), factored)
     }
 
     /// Solves for accelerations and contact wrenches under joint torques `tau`.
-    pub fn solve(&self, data: &ChainData, tau: &ChainVec) -> ChainAccel {
+    pub fn solve(&self, data: &ChainData<T>, tau: &ChainVec<T>) -> ChainAccel<T> {
         let mut out = ChainAccel::default();
         self.solve_into(data, tau, &mut out);
         out
     }
 
     /// [`Self::solve`] written into `out` (the hot path: no copy of the result).
-    pub fn solve_into(&self, data: &ChainData, tau: &ChainVec, out: &mut ChainAccel) {
+    pub fn solve_into(&self, data: &ChainData<T>, tau: &ChainVec<T>, out: &mut ChainAccel<T>) {
         let [n1, n2] = data.n;
         let taus = [arm_part(tau, 0, n1), arm_part(tau, n1, n2)];
-        let mut z = [JVec::zeros(); 2];
+        let mut z = [JVec::<T>::zeros(); 2];
         let mut rhs = self.rhs_const;
         for i in 0..2 {
             let n = data.n[i];
             let jy = with_n!(n, N => {
                 // z_i = L_i^-1 (tau_i - F qd - C qd - g), and
                 // U_i^T z_i = J_i M_i^-1 (tau_i - F qd - C qd - g) into the right-hand side.
-                let mut x: [f64; MAX_JOINTS] = (taus[i] - self.passive[i]).into();
+                let mut x: [T; MAX_JOINTS] = (taus[i] - self.passive[i]).into();
                 self.chol_m[i].forward::<N>(&mut x);
                 z[i] = JVec::from(x);
-                jact_t_mul_k::<N>(&self.l_inv_jt[i], &z[i], n)
+                jact_t_mul_k::<T, N>(&self.l_inv_jt[i], &z[i], n)
             });
             let mut r = rhs.fixed_rows_mut::<6>(6 * i);
             r += jy;
@@ -461,26 +557,29 @@ impl ChainFactor {
         out.h = self.chol_a.solve(&rhs);
         let hs = halves(&out.h);
         // qdd_i = L_i^-T (z_i - U_i h_i).
-        let qdd_arm: [JVec; 2] = std::array::from_fn(|i| {
+        let qdd_arm: [JVec<T>; 2] = std::array::from_fn(|i| {
             let n = data.n[i];
             with_n!(n, N => {
-                let mut x: [f64; MAX_JOINTS] =
-                    (z[i] - jact_mul_k::<N>(&self.l_inv_jt[i], &hs[i], n)).into();
+                let mut x: [T; MAX_JOINTS] =
+                    (z[i] - jact_mul_k::<T, N>(&self.l_inv_jt[i], &hs[i], n)).into();
                 self.chol_m[i].backward::<N>(&mut x);
                 JVec::from(x)
             })
         });
         out.qdd = stack_arms(&qdd_arm[0], n1, &qdd_arm[1], n2);
         let wh = data.grasp.w(&out.h);
-        out.vo_dot =
-            self.mo_inv_bo + vec6(&(lin(&wh) * self.mo_inv_lin), &(self.mo_inv_ang * ang(&wh)));
+        out.vo_dot = self.mo_inv_bo
+            + vec6(
+                &(lin(&wh) * T::splat(self.mo_inv_lin)),
+                &(self.mo_inv_ang * ang(&wh)),
+            );
     }
 }
 
 /// Column `c` of an n x 6 matrix as the array the Cholesky kernels work on (columns are
 /// contiguous in nalgebra's column-major storage).
 #[inline(always)]
-fn column_array(b: &mut JacT, c: usize) -> &mut [f64; MAX_JOINTS] {
+fn column_array<T: Real>(b: &mut JacT<T>, c: usize) -> &mut [T; MAX_JOINTS] {
     let col = &mut b.as_mut_slice()[c * MAX_JOINTS..(c + 1) * MAX_JOINTS];
     col.try_into().expect("a column has MAX_JOINTS entries")
 }

@@ -8,6 +8,7 @@
 //! by one ([`steps`]), so that the triangular inner loops, `0..j` for step `j`, have
 //! constant trip counts and unroll; the arithmetic and its order are those of the loops.
 
+use crate::dynamics::real::{MAX_LANES, Real};
 use crate::dynamics::spatial::{size, steps, with_n};
 use nalgebra::{SMatrix, SVector};
 
@@ -16,28 +17,40 @@ use nalgebra::{SMatrix, SVector};
 pub const PIVOT_TOLERANCE: f64 = 1e-12;
 
 /// `A = L L^T` of the top-left `n x n` block of a symmetric positive-definite matrix of
-/// capacity `CAP`.
+/// capacity `CAP`, over the scalar `T` ([`Real`]: one matrix, or one per lane).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Cholesky<const CAP: usize> {
+pub struct Cholesky<const CAP: usize, T = f64> {
     /// Lower triangle, row-major: `rows[i][j]` for `j <= i < n`.
-    rows: [[f64; CAP]; CAP],
-    inv_diag: [f64; CAP],
+    rows: [[T; CAP]; CAP],
+    inv_diag: [T; CAP],
     n: usize,
+    /// Lanes whose last factorisation failed (bit k: lane k).
+    faults: u32,
+    /// Per failed lane: its first pivot that was not positive, and that pivot.
+    fault_index: [usize; MAX_LANES],
+    fault_pivot: [f64; MAX_LANES],
 }
 
 /// Why a factorisation failed: the first pivot `index` that was not positive (or NaN).
+/// For a factorisation of lanes, `index` and `pivot` are those of the lowest failed lane,
+/// `lanes` has a bit per failed lane and [`Cholesky::fault`] gives each lane's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NotPositiveDefinite {
     pub index: usize,
     pub pivot: f64,
+    /// The lanes that failed: bit k for lane k (bit 0 for one matrix).
+    pub lanes: u32,
 }
 
-impl<const CAP: usize> Default for Cholesky<CAP> {
+impl<const CAP: usize, T: Real> Default for Cholesky<CAP, T> {
     fn default() -> Self {
         Self {
-            rows: [[0.0; CAP]; CAP],
-            inv_diag: [0.0; CAP],
+            rows: [[T::zero(); CAP]; CAP],
+            inv_diag: [T::zero(); CAP],
             n: 0,
+            faults: 0,
+            fault_index: [0; MAX_LANES],
+            fault_pivot: [0.0; MAX_LANES],
         }
     }
 }
@@ -59,11 +72,28 @@ impl<const CAP: usize> Cholesky<CAP> {
         Ok(c)
     }
 
+    /// `A^-1 B` for a matrix right-hand side (rows beyond n untouched).
+    #[inline]
+    pub fn solve_matrix<const M: usize>(&self, b: &SMatrix<f64, CAP, M>) -> SMatrix<f64, CAP, M> {
+        let mut cols: [[f64; CAP]; M] = std::array::from_fn(|c| std::array::from_fn(|r| b[(r, c)]));
+        self.solve_columns(&mut cols);
+        let mut out = *b;
+        for c in 0..M {
+            for r in 0..self.n {
+                out[(r, c)] = cols[c][r];
+            }
+        }
+        out
+    }
+}
+
+impl<const CAP: usize, T: Real> Cholesky<CAP, T> {
     /// Factorises the top-left `n x n` block into `self` (no copy of the factor).
+    /// Lanes are factorised independently: a failed lane does not stop the others.
     #[inline]
     pub fn factor_n(
         &mut self,
-        a: &SMatrix<f64, CAP, CAP>,
+        a: &SMatrix<T, CAP, CAP>,
         n: usize,
     ) -> Result<(), NotPositiveDefinite> {
         if n == CAP {
@@ -78,39 +108,40 @@ impl<const CAP: usize> Cholesky<CAP> {
     #[inline(always)]
     pub(crate) fn factor<const N: usize>(
         &mut self,
-        a: &SMatrix<f64, CAP, CAP>,
+        a: &SMatrix<T, CAP, CAP>,
         n: usize,
     ) -> Result<(), NotPositiveDefinite> {
         let n = size::<N>(n);
         debug_assert!(n <= CAP);
         self.n = n;
-        let scale = (0..n).fold(0.0f64, |m, i| m.max(a[(i, i)].abs()));
-        let floor = PIVOT_TOLERANCE * scale;
-        steps!(N, n, j => self.factor_column(a, j, n, floor)?);
-        Ok(())
+        self.faults = 0;
+        let scale = (0..n).fold(T::zero(), |m, i| m.max(a[(i, i)].abs()));
+        let floor = scale * PIVOT_TOLERANCE;
+        steps!(N, n, j => self.factor_column(a, j, n, floor));
+        if self.faults == 0 {
+            Ok(())
+        } else {
+            Err(self.first_fault())
+        }
     }
 
     /// Step `j` of [`Self::factor`]: column `j` of `L` (`j < n`), from columns `0..j`.
     #[inline(always)]
-    fn factor_column(
-        &mut self,
-        a: &SMatrix<f64, CAP, CAP>,
-        j: usize,
-        n: usize,
-        floor: f64,
-    ) -> Result<(), NotPositiveDefinite> {
-        let rows = &mut self.rows;
+    fn factor_column(&mut self, a: &SMatrix<T, CAP, CAP>, j: usize, n: usize, floor: T) {
         let mut d = a[(j, j)];
         for k in 0..j {
-            d -= rows[j][k] * rows[j][k];
+            d -= self.rows[j][k] * self.rows[j][k];
         }
-        // Also rejects NaN.
-        if d.is_nan() || d <= floor {
-            return Err(NotPositiveDefinite { index: j, pivot: d });
+        // Also rejects NaN. A failed lane goes on with a meaningless column (it is
+        // reported, never used); the other lanes are unaffected.
+        let bad = d.not_above(floor);
+        if bad != 0 {
+            self.record_faults(bad, j, d);
         }
+        let rows = &mut self.rows;
         let djj = d.sqrt();
         rows[j][j] = djj;
-        let inv = 1.0 / djj;
+        let inv = T::one() / djj;
         self.inv_diag[j] = inv;
         for i in j + 1..n {
             let mut s = a[(i, j)];
@@ -119,7 +150,35 @@ impl<const CAP: usize> Cholesky<CAP> {
             }
             rows[i][j] = s * inv;
         }
-        Ok(())
+    }
+
+    #[cold]
+    fn record_faults(&mut self, bad: u32, j: usize, d: T) {
+        for k in 0..T::LANES {
+            if bad & !self.faults & (1 << k) != 0 {
+                self.fault_index[k] = j;
+                self.fault_pivot[k] = d.lane(k);
+            }
+        }
+        self.faults |= bad;
+    }
+
+    fn first_fault(&self) -> NotPositiveDefinite {
+        let k = self.faults.trailing_zeros() as usize;
+        NotPositiveDefinite {
+            index: self.fault_index[k],
+            pivot: self.fault_pivot[k],
+            lanes: self.faults,
+        }
+    }
+
+    /// Lane `k`'s failure in the last factorisation, if it failed.
+    pub fn fault(&self, k: usize) -> Option<NotPositiveDefinite> {
+        (self.faults & (1 << k) != 0).then(|| NotPositiveDefinite {
+            index: self.fault_index[k],
+            pivot: self.fault_pivot[k],
+            lanes: self.faults,
+        })
     }
 
     /// Size of the factorised block.
@@ -129,14 +188,14 @@ impl<const CAP: usize> Cholesky<CAP> {
 
     /// Solves `L y = b`, then `L^T x = y`, in place (`N` as in [`Self::factor`]).
     #[inline(always)]
-    pub(crate) fn substitute<const N: usize>(&self, b: &mut [f64; CAP]) {
+    pub(crate) fn substitute<const N: usize>(&self, b: &mut [T; CAP]) {
         self.forward::<N>(b);
         self.backward::<N>(b);
     }
 
     /// Forward substitution: solves `L y = b` in place (`N` as in [`Self::factor`]).
     #[inline(always)]
-    pub(crate) fn forward<const N: usize>(&self, b: &mut [f64; CAP]) {
+    pub(crate) fn forward<const N: usize>(&self, b: &mut [T; CAP]) {
         let n = size::<N>(self.n);
         steps!(N, n, i => {
             let mut s = b[i];
@@ -149,7 +208,7 @@ impl<const CAP: usize> Cholesky<CAP> {
 
     /// Back substitution: solves `L^T x = y` in place (`N` as in [`Self::factor`]).
     #[inline(always)]
-    pub(crate) fn backward<const N: usize>(&self, b: &mut [f64; CAP]) {
+    pub(crate) fn backward<const N: usize>(&self, b: &mut [T; CAP]) {
         let n = size::<N>(self.n);
         steps!(rev N, n, i => {
             let mut s = b[i];
@@ -162,7 +221,7 @@ impl<const CAP: usize> Cholesky<CAP> {
 
     /// `x <- A^-1 x` for each of the `M` columns `x` (first n entries of each).
     #[inline]
-    pub fn solve_columns<const M: usize>(&self, cols: &mut [[f64; CAP]; M]) {
+    pub fn solve_columns<const M: usize>(&self, cols: &mut [[T; CAP]; M]) {
         if self.n == CAP {
             for x in cols.iter_mut() {
                 self.substitute::<CAP>(x);
@@ -178,7 +237,7 @@ impl<const CAP: usize> Cholesky<CAP> {
 
     /// `x <- A^-1 x` on the first n entries.
     #[inline(always)]
-    pub fn solve_in_place(&self, x: &mut [f64; CAP]) {
+    pub fn solve_in_place(&self, x: &mut [T; CAP]) {
         if self.n == CAP {
             self.substitute::<CAP>(x)
         } else {
@@ -188,23 +247,9 @@ impl<const CAP: usize> Cholesky<CAP> {
 
     /// `A^-1 b` (entries beyond n are returned unchanged).
     #[inline]
-    pub fn solve(&self, b: &SVector<f64, CAP>) -> SVector<f64, CAP> {
-        let mut x: [f64; CAP] = (*b).into();
+    pub fn solve(&self, b: &SVector<T, CAP>) -> SVector<T, CAP> {
+        let mut x: [T; CAP] = (*b).into();
         self.solve_in_place(&mut x);
         SVector::from(x)
-    }
-
-    /// `A^-1 B` for a matrix right-hand side (rows beyond n untouched).
-    #[inline]
-    pub fn solve_matrix<const M: usize>(&self, b: &SMatrix<f64, CAP, M>) -> SMatrix<f64, CAP, M> {
-        let mut cols: [[f64; CAP]; M] = std::array::from_fn(|c| std::array::from_fn(|r| b[(r, c)]));
-        self.solve_columns(&mut cols);
-        let mut out = *b;
-        for c in 0..M {
-            for r in 0..self.n {
-                out[(r, c)] = cols[c][r];
-            }
-        }
-        out
     }
 }

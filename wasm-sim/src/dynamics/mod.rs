@@ -5,4 +5,5 @@
 pub mod arm;
 pub mod chain;
 pub mod cholesky;
+pub mod real;
 pub mod spatial;

@@ -16,14 +16,15 @@
 //! nalgebra forms them), so that a 6-joint arm gives the same bits as the 6x6 code it
 //! replaced (see `tests/tests/dh_regression.rs`).
 
+pub use crate::dynamics::real::{Lanes, MAX_LANES, Real, lane_of};
 use nalgebra::{Matrix3, Quaternion, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
 
-pub type Vec3 = Vector3<f64>;
-pub type Mat3 = Matrix3<f64>;
-pub type Vec6 = SVector<f64, 6>;
-pub type Mat6 = SMatrix<f64, 6, 6>;
-pub type Vec12 = SVector<f64, 12>;
-pub type Mat12 = SMatrix<f64, 12, 12>;
+pub type Vec3<T = f64> = Vector3<T>;
+pub type Mat3<T = f64> = Matrix3<T>;
+pub type Vec6<T = f64> = SVector<T, 6>;
+pub type Mat6<T = f64> = SMatrix<T, 6, 6>;
+pub type Vec12<T = f64> = SVector<T, 12>;
+pub type Mat12<T = f64> = SMatrix<T, 12, 12>;
 pub type Mat6x12 = SMatrix<f64, 6, 12>;
 pub type Mat12x6 = SMatrix<f64, 12, 6>;
 pub type Quat = Quaternion<f64>;
@@ -37,15 +38,15 @@ pub const MAX_JOINTS: usize = 10;
 pub const MAX_CHAIN_DOFS: usize = 2 * MAX_JOINTS;
 
 /// A joint-space vector of one arm (first n entries used).
-pub type JVec = SVector<f64, MAX_JOINTS>;
+pub type JVec<T = f64> = SVector<T, MAX_JOINTS>;
 /// A joint-space matrix of one arm (top-left n x n block used).
-pub type JMat = SMatrix<f64, MAX_JOINTS, MAX_JOINTS>;
+pub type JMat<T = f64> = SMatrix<T, MAX_JOINTS, MAX_JOINTS>;
 /// A geometric Jacobian of one arm, 6 x n used: rows [linear; angular], world axes.
-pub type Jac = SMatrix<f64, 6, MAX_JOINTS>;
+pub type Jac<T = f64> = SMatrix<T, 6, MAX_JOINTS>;
 /// n x 6 used, e.g. `M^-1 J^T`.
-pub type JacT = SMatrix<f64, MAX_JOINTS, 6>;
+pub type JacT<T = f64> = SMatrix<T, MAX_JOINTS, 6>;
 /// Stacked joint-space vector of both arms: `[q_1 (n_1); q_2 (n_2)]`, then zeros.
-pub type ChainVec = SVector<f64, MAX_CHAIN_DOFS>;
+pub type ChainVec<T = f64> = SVector<T, MAX_CHAIN_DOFS>;
 
 /// Evaluates `$body` with the const `$N` set to `$n` for the common arm sizes (6 and 7
 /// joints) and to 0 otherwise. A kernel generic over `const N` that reads its size as
@@ -137,15 +138,15 @@ pub(crate) const fn step<const N: usize>(k: usize) -> usize {
 
 /// `J x` for the first `n` joints (6 task-space rows).
 #[inline]
-pub fn jac_mul(j: &Jac, x: &JVec, n: usize) -> Vec6 {
-    with_n!(n, N => jac_mul_k::<N>(j, x, n))
+pub fn jac_mul<T: Real>(j: &Jac<T>, x: &JVec<T>, n: usize) -> Vec6<T> {
+    with_n!(n, N => jac_mul_k::<T, N>(j, x, n))
 }
 
 #[inline(always)]
-pub(crate) fn jac_mul_k<const N: usize>(j: &Jac, x: &JVec, n: usize) -> Vec6 {
+pub(crate) fn jac_mul_k<T: Real, const N: usize>(j: &Jac<T>, x: &JVec<T>, n: usize) -> Vec6<T> {
     let n = size::<N>(n);
     // Column form (vectorises over the rows); each entry sums in order of k.
-    let mut y: Vec6 = j.fixed_view::<6, 1>(0, 0) * x[0];
+    let mut y: Vec6<T> = j.fixed_view::<6, 1>(0, 0) * x[0];
     for k in 1..n {
         y += j.fixed_view::<6, 1>(0, k) * x[k];
     }
@@ -154,14 +155,14 @@ pub(crate) fn jac_mul_k<const N: usize>(j: &Jac, x: &JVec, n: usize) -> Vec6 {
 
 /// `J^T y` (n joint rows; the rest zero).
 #[inline]
-pub fn jac_t_mul(j: &Jac, y: &Vec6, n: usize) -> JVec {
-    with_n!(n, N => jac_t_mul_k::<N>(j, y, n))
+pub fn jac_t_mul<T: Real>(j: &Jac<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
+    with_n!(n, N => jac_t_mul_k::<T, N>(j, y, n))
 }
 
 #[inline(always)]
-pub(crate) fn jac_t_mul_k<const N: usize>(j: &Jac, y: &Vec6, n: usize) -> JVec {
+pub(crate) fn jac_t_mul_k<T: Real, const N: usize>(j: &Jac<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
     let n = size::<N>(n);
-    let mut out = JVec::zeros();
+    let mut out = JVec::<T>::zeros();
     for c in 0..n {
         let mut s = j[(0, c)] * y[0];
         for k in 1..6 {
@@ -174,16 +175,16 @@ pub(crate) fn jac_t_mul_k<const N: usize>(j: &Jac, y: &Vec6, n: usize) -> JVec {
 
 /// `J B` for an n x 6 `B`: a 6 x 6 matrix.
 #[inline]
-pub fn jac_mul_mat(j: &Jac, b: &JacT, n: usize) -> Mat6 {
-    with_n!(n, N => jac_mul_mat_k::<N>(j, b, n))
+pub fn jac_mul_mat<T: Real>(j: &Jac<T>, b: &JacT<T>, n: usize) -> Mat6<T> {
+    with_n!(n, N => jac_mul_mat_k::<T, N>(j, b, n))
 }
 
 #[inline(always)]
-pub(crate) fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6 {
+pub(crate) fn jac_mul_mat_k<T: Real, const N: usize>(j: &Jac<T>, b: &JacT<T>, n: usize) -> Mat6<T> {
     let n = size::<N>(n);
-    let mut out = Mat6::zeros();
+    let mut out = Mat6::<T>::zeros();
     for c in 0..6 {
-        let mut col: Vec6 = j.fixed_view::<6, 1>(0, 0) * b[(0, c)];
+        let mut col: Vec6<T> = j.fixed_view::<6, 1>(0, 0) * b[(0, c)];
         for k in 1..n {
             col += j.fixed_view::<6, 1>(0, k) * b[(k, c)];
         }
@@ -194,9 +195,9 @@ pub(crate) fn jac_mul_mat_k<const N: usize>(j: &Jac, b: &JacT, n: usize) -> Mat6
 
 /// `B^T B` for an n x 6 `B`: the symmetric 6 x 6 Gram matrix of its columns (21 sums).
 #[inline(always)]
-pub(crate) fn jact_gram_k<const N: usize>(b: &JacT, n: usize) -> Mat6 {
+pub(crate) fn jact_gram_k<T: Real, const N: usize>(b: &JacT<T>, n: usize) -> Mat6<T> {
     let n = size::<N>(n);
-    let mut out = Mat6::zeros();
+    let mut out = Mat6::<T>::zeros();
     for c in 0..6 {
         for r in c..6 {
             let mut s = b[(0, r)] * b[(0, c)];
@@ -212,9 +213,9 @@ pub(crate) fn jact_gram_k<const N: usize>(b: &JacT, n: usize) -> Mat6 {
 
 /// `B^T x` for an n x 6 `B` and an n-vector: a 6-vector.
 #[inline(always)]
-pub(crate) fn jact_t_mul_k<const N: usize>(b: &JacT, x: &JVec, n: usize) -> Vec6 {
+pub(crate) fn jact_t_mul_k<T: Real, const N: usize>(b: &JacT<T>, x: &JVec<T>, n: usize) -> Vec6<T> {
     let n = size::<N>(n);
-    Vec6::from_fn(|c, _| {
+    Vec6::<T>::from_fn(|c, _| {
         let mut s = b[(0, c)] * x[0];
         for k in 1..n {
             s += b[(k, c)] * x[k];
@@ -225,14 +226,14 @@ pub(crate) fn jact_t_mul_k<const N: usize>(b: &JacT, x: &JVec, n: usize) -> Vec6
 
 /// `B y` for an n x 6 `B` and a 6-vector: an n-vector.
 #[inline]
-pub fn jact_mul(b: &JacT, y: &Vec6, n: usize) -> JVec {
-    with_n!(n, N => jact_mul_k::<N>(b, y, n))
+pub fn jact_mul<T: Real>(b: &JacT<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
+    with_n!(n, N => jact_mul_k::<T, N>(b, y, n))
 }
 
 #[inline(always)]
-pub(crate) fn jact_mul_k<const N: usize>(b: &JacT, y: &Vec6, n: usize) -> JVec {
+pub(crate) fn jact_mul_k<T: Real, const N: usize>(b: &JacT<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
     let n = size::<N>(n);
-    let mut out = JVec::zeros();
+    let mut out = JVec::<T>::zeros();
     for r in 0..n {
         out[r] = b[(r, 0)] * y[0];
     }
@@ -246,14 +247,14 @@ pub(crate) fn jact_mul_k<const N: usize>(b: &JacT, y: &Vec6, n: usize) -> JVec {
 
 /// `M x` for the top-left n x n block.
 #[inline]
-pub fn jmat_mul(m: &JMat, x: &JVec, n: usize) -> JVec {
-    with_n!(n, N => jmat_mul_k::<N>(m, x, n))
+pub fn jmat_mul<T: Real>(m: &JMat<T>, x: &JVec<T>, n: usize) -> JVec<T> {
+    with_n!(n, N => jmat_mul_k::<T, N>(m, x, n))
 }
 
 #[inline(always)]
-fn jmat_mul_k<const N: usize>(m: &JMat, x: &JVec, n: usize) -> JVec {
+fn jmat_mul_k<T: Real, const N: usize>(m: &JMat<T>, x: &JVec<T>, n: usize) -> JVec<T> {
     let n = size::<N>(n);
-    let mut out = JVec::zeros();
+    let mut out = JVec::<T>::zeros();
     for r in 0..n {
         out[r] = m[(r, 0)] * x[0];
     }
@@ -269,7 +270,7 @@ fn jmat_mul_k<const N: usize>(m: &JMat, x: &JVec, n: usize) -> JVec {
 /// six entries of the symmetric result, `(T R^T)_ab = T_a . R_b` for `a <= b` (45 + 30
 /// flops instead of 90).
 #[inline(always)]
-pub fn rotate_symmetric(r: &Mat3, i: &Mat3) -> Mat3 {
+pub fn rotate_symmetric<T: Real>(r: &Mat3<T>, i: &Mat3<T>) -> Mat3<T> {
     let t = r * i;
     let e =
         |a: usize, b: usize| t[(a, 0)] * r[(b, 0)] + t[(a, 1)] * r[(b, 1)] + t[(a, 2)] * r[(b, 2)];
@@ -285,16 +286,16 @@ pub fn dot_n<const C: usize>(a: &SVector<f64, C>, b: &SVector<f64, C>, n: usize)
 
 /// Arm `i`'s part of a stacked chain vector (`offset` = n_1 for arm 2, 0 for arm 1).
 #[inline]
-pub fn arm_part(v: &ChainVec, offset: usize, n: usize) -> JVec {
-    let mut out = JVec::zeros();
+pub fn arm_part<T: Real>(v: &ChainVec<T>, offset: usize, n: usize) -> JVec<T> {
+    let mut out = JVec::<T>::zeros();
     out.rows_mut(0, n).copy_from(&v.rows(offset, n));
     out
 }
 
 /// Stacks two arms' vectors: `[a (n_1); b (n_2)]`.
 #[inline]
-pub fn stack_arms(a: &JVec, n1: usize, b: &JVec, n2: usize) -> ChainVec {
-    let mut v = ChainVec::zeros();
+pub fn stack_arms<T: Real>(a: &JVec<T>, n1: usize, b: &JVec<T>, n2: usize) -> ChainVec<T> {
+    let mut v = ChainVec::<T>::zeros();
     v.rows_mut(0, n1).copy_from(&a.rows(0, n1));
     v.rows_mut(n1, n2).copy_from(&b.rows(0, n2));
     v
@@ -322,9 +323,9 @@ pub fn jvec(a: &[f64]) -> JVec {
 
 /// A rigid transform `X_A_B`: pose of frame B in frame A (rotation matrix and origin).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Frame {
-    pub rot: Mat3,
-    pub pos: Vec3,
+pub struct Frame<T = f64> {
+    pub rot: Mat3<T>,
+    pub pos: Vec3<T>,
 }
 
 impl Frame {
@@ -332,10 +333,6 @@ impl Frame {
         rot: Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
         pos: Vector3::new(0.0, 0.0, 0.0),
     };
-
-    pub fn new(rot: Mat3, pos: Vec3) -> Self {
-        Self { rot, pos }
-    }
 
     /// From a (unit) quaternion and a position.
     pub fn from_quat(q: &Quat, pos: Vec3) -> Self {
@@ -345,9 +342,54 @@ impl Frame {
         }
     }
 
+    /// The orientation as a unit quaternion (sign: nalgebra's choice; callers that need a
+    /// particular sign flip it themselves).
+    pub fn quat(&self) -> Quat {
+        matrix_to_quat(&self.rot)
+    }
+}
+
+impl<T: Real> Default for Frame<T> {
+    fn default() -> Self {
+        Self::identity()
+    }
+}
+
+impl<T: Real> Frame<T> {
+    pub fn new(rot: Mat3<T>, pos: Vec3<T>) -> Self {
+        Self { rot, pos }
+    }
+
+    /// The identity transform.
+    #[inline]
+    pub fn identity() -> Self {
+        Self {
+            rot: Mat3::<T>::identity(),
+            pos: Vec3::<T>::zeros(),
+        }
+    }
+
+    /// A model frame in every lane.
+    #[inline(always)]
+    pub fn lift(f: &Frame) -> Self {
+        Self {
+            rot: T::lift(&f.rot),
+            pos: T::lift(&f.pos),
+        }
+    }
+
+    /// Lane `k`.
+    #[inline]
+    pub fn lane(&self, k: usize) -> Frame {
+        Frame {
+            rot: lane_of(&self.rot, k),
+            pos: lane_of(&self.pos, k),
+        }
+    }
+
     /// `X_A_C = X_A_B * X_B_C`.
     #[inline]
-    pub fn compose(&self, other: &Frame) -> Frame {
+    pub fn compose(&self, other: &Frame<T>) -> Frame<T> {
         Frame {
             rot: self.rot * other.rot,
             pos: self.pos + self.rot * other.pos,
@@ -355,7 +397,7 @@ impl Frame {
     }
 
     #[inline]
-    pub fn inverse(&self) -> Frame {
+    pub fn inverse(&self) -> Frame<T> {
         let rt = self.rot.transpose();
         Frame {
             rot: rt,
@@ -364,14 +406,8 @@ impl Frame {
     }
 
     #[inline]
-    pub fn transform_point(&self, p: &Vec3) -> Vec3 {
+    pub fn transform_point(&self, p: &Vec3<T>) -> Vec3<T> {
         self.pos + self.rot * p
-    }
-
-    /// The orientation as a unit quaternion (sign: nalgebra's choice; callers that need a
-    /// particular sign flip it themselves).
-    pub fn quat(&self) -> Quat {
-        matrix_to_quat(&self.rot)
     }
 }
 
@@ -466,8 +502,9 @@ pub fn quat_sqrt(q: &Quat, tol: f64) -> Option<Quat> {
 
 /// Skew-symmetric matrix S(v) with S(v) w = v x w.
 #[inline]
-pub fn skew(v: &Vec3) -> Mat3 {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+pub fn skew<T: Real>(v: &Vec3<T>) -> Mat3<T> {
+    let o = T::zero();
+    Matrix3::new(o, -v.z, v.y, v.z, o, -v.x, -v.y, v.x, o)
 }
 
 /// Rotation vector (axis times angle, [rad]) of a unit quaternion, taken with eta >= 0.
@@ -495,7 +532,7 @@ pub fn frame_from_wire(p: &coopsim_api::Pose) -> Frame {
 
 /// Splits a stacked 12-vector into its two 6-vector halves.
 #[inline]
-pub fn halves(v: &Vec12) -> [Vec6; 2] {
+pub fn halves<T: Real>(v: &Vec12<T>) -> [Vec6<T>; 2] {
     [
         v.fixed_rows::<6>(0).into_owned(),
         v.fixed_rows::<6>(6).into_owned(),
@@ -504,8 +541,8 @@ pub fn halves(v: &Vec12) -> [Vec6; 2] {
 
 /// Stacks two 6-vectors.
 #[inline]
-pub fn stack(a: &Vec6, b: &Vec6) -> Vec12 {
-    let mut v = Vec12::zeros();
+pub fn stack<T: Real>(a: &Vec6<T>, b: &Vec6<T>) -> Vec12<T> {
+    let mut v = Vec12::<T>::zeros();
     v.fixed_rows_mut::<6>(0).copy_from(a);
     v.fixed_rows_mut::<6>(6).copy_from(b);
     v
@@ -513,16 +550,16 @@ pub fn stack(a: &Vec6, b: &Vec6) -> Vec12 {
 
 /// `[a; b]` of two 3-vectors.
 #[inline]
-pub fn vec6(a: &Vec3, b: &Vec3) -> Vec6 {
-    Vec6::new(a.x, a.y, a.z, b.x, b.y, b.z)
+pub fn vec6<T: Real>(a: &Vec3<T>, b: &Vec3<T>) -> Vec6<T> {
+    Vec6::<T>::new(a.x, a.y, a.z, b.x, b.y, b.z)
 }
 
 #[inline]
-pub fn lin(v: &Vec6) -> Vec3 {
-    Vec3::new(v[0], v[1], v[2])
+pub fn lin<T: Real>(v: &Vec6<T>) -> Vec3<T> {
+    Vec3::<T>::new(v[0], v[1], v[2])
 }
 
 #[inline]
-pub fn ang(v: &Vec6) -> Vec3 {
-    Vec3::new(v[3], v[4], v[5])
+pub fn ang<T: Real>(v: &Vec6<T>) -> Vec3<T> {
+    Vec3::<T>::new(v[3], v[4], v[5])
 }

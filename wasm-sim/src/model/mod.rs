@@ -66,10 +66,10 @@ impl Default for JointGeometry {
 /// `(sin theta, cos theta, d)` of a DH joint at `q`: the joint variable adds to `theta`
 /// (revolute) or to `d` (prismatic).
 #[inline(always)]
-fn dh_variables(kind: JointType, q: f64, offset: f64, d: f64) -> (f64, f64, f64) {
+fn dh_variables<T: Real>(kind: JointType, q: T, offset: f64, d: f64) -> (T, T, T) {
     let (theta, d) = match kind {
-        JointType::Revolute => (q + offset, d),
-        JointType::Prismatic => (offset, q + d),
+        JointType::Revolute => (q + T::splat(offset), T::splat(d)),
+        JointType::Prismatic => (T::splat(offset), q + T::splat(d)),
     };
     let (st, ct) = theta.sin_cos();
     (st, ct, d)
@@ -103,7 +103,7 @@ impl Joint {
 
     /// `X_prev_body(q)`: the pose of this joint's body in the previous body's frame.
     #[inline(always)]
-    pub fn transform(&self, q: f64) -> Frame {
+    pub fn transform<T: Real>(&self, q: T) -> Frame<T> {
         match self.geometry {
             JointGeometry::Dh {
                 a,
@@ -114,26 +114,40 @@ impl Joint {
                 ..
             } => {
                 let (st, ct, d) = dh_variables(self.kind, q, offset, d);
+                let (sa, ca) = (T::splat(sa), T::splat(ca));
                 Frame {
-                    rot: Mat3::new(ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca),
-                    pos: Vec3::new(a * ct, a * st, d),
+                    rot: Mat3::new(
+                        ct,
+                        -st * ca,
+                        st * sa,
+                        st,
+                        ct * ca,
+                        -ct * sa,
+                        T::zero(),
+                        sa,
+                        ca,
+                    ),
+                    pos: Vec3::new(ct * a, st * a, d),
                 }
             }
             JointGeometry::AxisZ { origin } => match self.kind {
                 JointType::Revolute => {
                     let (s, c) = q.sin_cos();
-                    let r = &origin.rot;
+                    let r = &T::lift(&origin.rot);
                     let c0 = r.column(0) * c + r.column(1) * s;
                     let c1 = r.column(1) * c - r.column(0) * s;
                     Frame {
                         rot: Mat3::from_columns(&[c0, c1, r.column(2).into_owned()]),
-                        pos: origin.pos,
+                        pos: T::lift(&origin.pos),
                     }
                 }
-                JointType::Prismatic => Frame {
-                    rot: origin.rot,
-                    pos: origin.pos + origin.rot.column(2) * q,
-                },
+                JointType::Prismatic => {
+                    let origin = Frame::<T>::lift(&origin);
+                    Frame {
+                        rot: origin.rot,
+                        pos: origin.pos + origin.rot.column(2) * q,
+                    }
+                }
             },
         }
     }
@@ -149,7 +163,7 @@ impl Joint {
     /// `c0' = ct c0 + st c1`, `t = ct c1 - st c0`, `c1' = ca t + sa c2`,
     /// `c2' = ca c2 - sa t`, `p' = p + a c0' + d c2`.
     #[inline(always)]
-    pub fn advance(&self, x: &Frame, q: f64) -> Frame {
+    pub fn advance<T: Real>(&self, x: &Frame<T>, q: T) -> Frame<T> {
         match self.geometry {
             JointGeometry::Dh {
                 a,
@@ -160,6 +174,7 @@ impl Joint {
                 ..
             } => {
                 let (st, ct, d) = dh_variables(self.kind, q, offset, d);
+                let (sa, ca) = (T::splat(sa), T::splat(ca));
                 let r = &x.rot;
                 let (c1, c2) = (r.column(1), r.column(2));
                 let c0 = r.column(0) * ct + c1 * st;
@@ -167,7 +182,7 @@ impl Joint {
                 let c1 = t * ca + c2 * sa;
                 let c2 = c2 * ca - t * sa;
                 Frame {
-                    pos: x.pos + c0 * a + r.column(2) * d,
+                    pos: x.pos + c0 * T::splat(a) + r.column(2) * d,
                     rot: Mat3::from_columns(&[c0, c1, c2]),
                 }
             }

@@ -139,7 +139,7 @@ impl Simulation {
         let mut series = Vec::with_capacity((self.steps / self.record_every + 2) as usize);
         let mut max_drift = Drift::default();
         let nt = self.model.dofs();
-        let mut max_tau = ChainVec::zeros();
+        let mut max_tau: ChainVec = ChainVec::zeros();
         let mut limits = JointLimitWatch::new(&self.model);
         let mut saturated_steps = 0u64;
         let mut max_v_increase = 0.0f64;

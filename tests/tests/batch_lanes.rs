@@ -1,0 +1,186 @@
+//! The dynamics over lanes (`Lanes<L>`, one run per lane) equal the scalar dynamics of
+//! each lane's run bit for bit: kinematics, Jacobians, mass matrices, bias and gravity
+//! terms, `Jdot qd`, drift, and the KKT solve's accelerations and contact wrenches, for
+//! the PUMA pair, two Pandas and a Panda with a UR5, at lane widths 2, 4 and 8. A lane
+//! whose factorisation fails reports its scalar run's error and leaves the others exact.
+//!
+//! Bits are compared through `{:?}`, which prints an `f64` with the shortest digits that
+//! read back to the same bits (and keeps the sign of zero), so equal text is equal bits.
+
+use coopsim_sim::Simulation;
+use coopsim_sim::dynamics::chain::*;
+use coopsim_sim::dynamics::spatial::*;
+use coopsim_tests::*;
+
+/// A state in the transient of a preset: moving, with a drift of about 1e-12.
+fn moving_state(name: &str, steps: usize) -> (Simulation, ChainVec, ChainVec) {
+    let sim = Simulation::new(&preset(name)).unwrap();
+    let mut data = ChainData::default();
+    let mut cstate = sim.initial_controller_state(&mut data);
+    let mut x = sim.x0;
+    for n in 0..steps {
+        let t = n as f64 * sim.dt;
+        let eval = sim.evaluate_at(&x, &mut cstate, t, &mut data).unwrap();
+        x = sim.step(&x, &eval, &cstate, t, &mut data).unwrap();
+    }
+    (sim, x.q, x.qd)
+}
+
+/// A deterministic pseudo-random number in [-1, 1) (a 64-bit LCG).
+fn noise(seed: &mut u64) -> f64 {
+    *seed = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (*seed >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// Lane `k`'s state: the moving state, perturbed (different in every lane, and off the
+/// grasp constraint, so that drift and its stabilisation differ too).
+fn lane_state(q: &ChainVec, qd: &ChainVec, dofs: usize, seed: &mut u64) -> [ChainVec; 3] {
+    let mut out = [*q, *qd, ChainVec::zeros()];
+    for j in 0..dofs {
+        out[0][j] += 0.05 * noise(seed);
+        out[1][j] += 0.3 * noise(seed);
+        out[2][j] = 20.0 * noise(seed);
+    }
+    out
+}
+
+fn text<T: std::fmt::Debug>(x: &T) -> String {
+    format!("{x:?}")
+}
+
+/// Asserts lane `k` of `lanes` has the bits of `scalar` (everything but the factor).
+fn assert_same_data(lanes: &ChainData, scalar: &ChainData, what: &str) {
+    let fields: [(&str, String, String); 11] = [
+        ("kin", text(&lanes.kin), text(&scalar.kin)),
+        ("object", text(&lanes.object), text(&scalar.object)),
+        ("grasp", text(&lanes.grasp), text(&scalar.grasp)),
+        ("drift", text(&lanes.drift), text(&scalar.drift)),
+        ("v_ee", text(&lanes.v_ee), text(&scalar.v_ee)),
+        ("v_o", text(&lanes.v_o), text(&scalar.v_o)),
+        (
+            "drift_rate",
+            text(&lanes.drift_rate),
+            text(&scalar.drift_rate),
+        ),
+        ("mass", text(&lanes.mass), text(&scalar.mass)),
+        ("bias", text(&lanes.bias), text(&scalar.bias)),
+        (
+            "gravity_torque",
+            text(&lanes.gravity_torque),
+            text(&scalar.gravity_torque),
+        ),
+        ("jdot_qd", text(&lanes.jdot_qd), text(&scalar.jdot_qd)),
+    ];
+    for (field, a, b) in fields {
+        assert_eq!(a, b, "{what}: {field} differs from the scalar run");
+    }
+}
+
+fn lanes_of<const L: usize>(v: &[ChainVec; L]) -> ChainVec<Lanes<L>> {
+    ChainVec::from_fn(|r, _| Lanes(std::array::from_fn(|k| v[k][r])))
+}
+
+fn check_lanes<const L: usize>(name: &str, seed: u64) {
+    let (sim, q, qd) = moving_state(name, 150);
+    let model = &sim.model;
+    let mut seed = seed;
+    let states: [[ChainVec; 3]; L] =
+        std::array::from_fn(|_| lane_state(&q, &qd, model.dofs(), &mut seed));
+    let (qs, qds, taus) = (
+        lanes_of(&states.map(|s| s[0])),
+        lanes_of(&states.map(|s| s[1])),
+        lanes_of(&states.map(|s| s[2])),
+    );
+    let mut data = ChainData::<Lanes<L>>::default();
+    update_positions(model, &qs, &mut data);
+    update_dynamics(model, &qds, &mut data);
+    update_kkt(model, &qds, &mut data).unwrap();
+    let accel = data.kkt.solve(&data, &taus);
+    for (k, [q, qd, tau]) in states.iter().enumerate() {
+        let what = format!("{name}, lane {k} of {L}");
+        let mut scalar = ChainData::default();
+        update_positions(model, q, &mut scalar);
+        update_dynamics(model, qd, &mut scalar);
+        update_kkt(model, qd, &mut scalar).unwrap();
+        assert_same_data(&data.lane(k), &scalar, &what);
+        let expected = scalar.kkt.solve(&scalar, tau);
+        let got = ChainAccel {
+            qdd: lane_of(&accel.qdd, k),
+            vo_dot: lane_of(&accel.vo_dot, k),
+            h: lane_of(&accel.h, k),
+        };
+        assert_eq!(text(&got), text(&expected), "{what}: the KKT solve differs");
+        // The lanes really differ (a test of equal lanes would prove little).
+        if k > 0 {
+            assert_ne!(lane_of(&accel.h, k), lane_of(&accel.h, 0), "{what}");
+        }
+    }
+}
+
+#[test]
+fn every_lane_equals_its_scalar_run_puma_pair() {
+    check_lanes::<2>("inconsistent_pd", 1);
+    check_lanes::<4>("inconsistent_pd", 2);
+    check_lanes::<8>("force_feedback", 3);
+}
+
+#[test]
+fn every_lane_equals_its_scalar_run_panda_pair() {
+    check_lanes::<4>("panda_pair", 4);
+    check_lanes::<8>("panda_pair", 5);
+}
+
+#[test]
+fn every_lane_equals_its_scalar_run_panda_ur5() {
+    check_lanes::<2>("panda_ur5", 6);
+    check_lanes::<4>("panda_ur5", 7);
+}
+
+/// A lane with a non-finite state fails as its scalar run does (the mass matrix is not
+/// positive definite at its first joint); the other lanes are untouched by it.
+#[test]
+fn a_failed_lane_reports_its_scalar_error_and_spares_the_others() {
+    let (sim, q, qd) = moving_state("inconsistent_pd", 50);
+    let model = &sim.model;
+    let mut seed = 9;
+    let mut states: [[ChainVec; 3]; 4] =
+        std::array::from_fn(|_| lane_state(&q, &qd, model.dofs(), &mut seed));
+    states[2][0][model.offset(1) + 1] = f64::NAN;
+    let (qs, qds, taus) = (
+        lanes_of(&states.map(|s| s[0])),
+        lanes_of(&states.map(|s| s[1])),
+        lanes_of(&states.map(|s| s[2])),
+    );
+    let mut data = ChainData::<Lanes<4>>::default();
+    update_positions(model, &qs, &mut data);
+    update_dynamics(model, &qds, &mut data);
+    let err = update_kkt(model, &qds, &mut data).unwrap_err();
+    assert_eq!(data.kkt.faults(), 1 << 2);
+    let mut scalar = ChainData::default();
+    update_positions(model, &states[2][0], &mut scalar);
+    update_dynamics(model, &states[2][1], &mut scalar);
+    let scalar_err = update_kkt(model, &states[2][1], &mut scalar).unwrap_err();
+    assert_eq!(err, scalar_err);
+    assert_eq!(data.kkt.fault(2), Some(scalar_err));
+    assert!(
+        matches!(scalar_err, SingularChain::MassMatrix { arm: 1, .. }),
+        "{scalar_err:?}"
+    );
+    let accel = data.kkt.solve(&data, &taus);
+    for k in [0, 1, 3] {
+        assert_eq!(data.kkt.fault(k), None);
+        let [q, qd, tau] = &states[k];
+        let mut scalar = ChainData::default();
+        update_positions(model, q, &mut scalar);
+        update_dynamics(model, qd, &mut scalar);
+        update_kkt(model, qd, &mut scalar).unwrap();
+        let expected = scalar.kkt.solve(&scalar, tau);
+        assert_eq!(
+            text(&lane_of(&accel.h, k)),
+            text(&expected.h),
+            "lane {k} beside the failed lane"
+        );
+    }
+}

@@ -1,0 +1,309 @@
+//! The scalar the dynamics is generic over: `f64` for one run, [`Lanes`] for a batch of
+//! runs that share their models and advance together, one run per lane.
+//!
+//! There is one implementation of the mathematics. A kernel written over `T: Real` runs
+//! one scenario with `T = f64` and L scenarios with `T = Lanes<L>`, whose arithmetic is
+//! the `f64` arithmetic of each lane: `+ - * /` and `sqrt` are correctly rounded per lane
+//! (IEEE 754), so they give the same bits as the scalar run, and the compiler turns the
+//! lane loops into SIMD instructions (SSE2/AVX on x86-64, simd128 in wasm32). The few
+//! operations with no exact vector form (sine and cosine, the branchy rotation-matrix to
+//! quaternion conversion) are evaluated lane by lane with the scalar code ([`Real::lane`],
+//! [`Real::gather`]), so every lane equals its scalar run bit for bit.
+//!
+//! Per-lane decisions are masks, not branches: [`Real::not_above`] returns one bit per
+//! lane (a failed Cholesky pivot in [`crate::dynamics::cholesky`]).
+//!
+//! Model parameters (masses, inertias, link geometry, gravity) stay `f64`, shared by the
+//! lanes; [`Real::splat`] and [`Real::lift`] broadcast them where they meet state.
+
+use nalgebra::{SMatrix, Scalar};
+use num_traits::{One, Zero};
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+
+/// Most lanes of a batch ([`Lanes`]): the width of AVX-512 in `f64`.
+pub const MAX_LANES: usize = 8;
+
+/// A scalar of the dynamics: `f64` (one run) or [`Lanes`] (one run per lane).
+pub trait Real:
+    Scalar
+    + Copy
+    + Debug
+    + Zero
+    + One
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + DivAssign
+    + Mul<f64, Output = Self>
+{
+    /// Runs carried: 1 for `f64`, L for `Lanes<L>` (at most [`MAX_LANES`]).
+    const LANES: usize;
+
+    /// `x` in every lane.
+    fn splat(x: f64) -> Self;
+    /// Lane `k` (`k < LANES`).
+    fn lane(self, k: usize) -> f64;
+    /// The value whose lane `k` is `f(k)`.
+    fn from_lanes(f: impl FnMut(usize) -> f64) -> Self;
+    fn sqrt(self) -> Self;
+    fn abs(self) -> Self;
+    /// `f64::max` per lane (a NaN operand yields the other).
+    fn max(self, other: Self) -> Self;
+    /// `(sin, cos)` per lane, with the scalar `f64::sin_cos` (so each lane has its bits).
+    fn sin_cos(self) -> (Self, Self);
+    /// Bit `k` set where lane `k` is not greater than `other`'s (NaN included).
+    fn not_above(self, other: Self) -> u32;
+
+    /// A model matrix (or vector) broadcast to every lane.
+    fn lift<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<Self, R, C>;
+    /// The matrix whose lane `k` is `f(k)`: a per-lane scalar computation gathered.
+    fn gather<const R: usize, const C: usize>(
+        f: impl FnMut(usize) -> SMatrix<f64, R, C>,
+    ) -> SMatrix<Self, R, C>;
+}
+
+/// Lane `k` of a matrix of lanes.
+#[inline(always)]
+pub fn lane_of<T: Real, const R: usize, const C: usize>(
+    m: &SMatrix<T, R, C>,
+    k: usize,
+) -> SMatrix<f64, R, C> {
+    m.map(|x| x.lane(k))
+}
+
+impl Real for f64 {
+    const LANES: usize = 1;
+
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn lane(self, _k: usize) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn from_lanes(mut f: impl FnMut(usize) -> f64) -> Self {
+        f(0)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        f64::max(self, other)
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        f64::sin_cos(self)
+    }
+    #[inline(always)]
+    fn not_above(self, other: Self) -> u32 {
+        u32::from(!(self > other))
+    }
+    #[inline(always)]
+    fn lift<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<Self, R, C> {
+        *m
+    }
+    #[inline(always)]
+    fn gather<const R: usize, const C: usize>(
+        mut f: impl FnMut(usize) -> SMatrix<f64, R, C>,
+    ) -> SMatrix<Self, R, C> {
+        f(0)
+    }
+}
+
+/// L runs' values of one `f64` quantity, one per lane. Every operation is the `f64`
+/// operation on each lane (written as lane loops, which the compiler vectorises).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(16))]
+pub struct Lanes<const L: usize>(pub [f64; L]);
+
+impl<const L: usize> Lanes<L> {
+    #[inline(always)]
+    fn map(self, f: impl Fn(f64) -> f64) -> Self {
+        let mut out = self.0;
+        for x in out.iter_mut() {
+            *x = f(*x);
+        }
+        Lanes(out)
+    }
+    #[inline(always)]
+    fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let mut out = self.0;
+        for k in 0..L {
+            out[k] = f(out[k], o.0[k]);
+        }
+        Lanes(out)
+    }
+}
+
+impl<const L: usize> Default for Lanes<L> {
+    #[inline(always)]
+    fn default() -> Self {
+        Lanes([0.0; L])
+    }
+}
+
+macro_rules! lane_op {
+    ($tr:ident, $f:ident, $atr:ident, $af:ident, $op:tt) => {
+        impl<const L: usize> $tr for Lanes<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                self.zip(o, |a, b| a $op b)
+            }
+        }
+        impl<const L: usize> $atr for Lanes<L> {
+            #[inline(always)]
+            fn $af(&mut self, o: Self) {
+                *self = self.zip(o, |a, b| a $op b);
+            }
+        }
+    };
+}
+lane_op!(Add, add, AddAssign, add_assign, +);
+lane_op!(Sub, sub, SubAssign, sub_assign, -);
+lane_op!(Mul, mul, MulAssign, mul_assign, *);
+lane_op!(Div, div, DivAssign, div_assign, /);
+
+impl<const L: usize> Mul<f64> for Lanes<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: f64) -> Self {
+        self.map(|a| a * o)
+    }
+}
+
+impl<const L: usize> Neg for Lanes<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        self.map(|a| -a)
+    }
+}
+
+impl<const L: usize> Zero for Lanes<L> {
+    #[inline(always)]
+    fn zero() -> Self {
+        Lanes([0.0; L])
+    }
+    fn is_zero(&self) -> bool {
+        self.0.iter().all(|x| *x == 0.0)
+    }
+}
+
+impl<const L: usize> One for Lanes<L> {
+    #[inline(always)]
+    fn one() -> Self {
+        Lanes([1.0; L])
+    }
+}
+
+impl<const L: usize> Real for Lanes<L> {
+    const LANES: usize = {
+        assert!(L >= 1 && L <= MAX_LANES);
+        L
+    };
+
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        Lanes([x; L])
+    }
+    #[inline(always)]
+    fn lane(self, k: usize) -> f64 {
+        self.0[k]
+    }
+    #[inline(always)]
+    fn from_lanes(f: impl FnMut(usize) -> f64) -> Self {
+        Lanes(std::array::from_fn(f))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        self.map(f64::sqrt)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        self.map(f64::abs)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        self.zip(other, f64::max)
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let (mut s, mut c) = ([0.0; L], [0.0; L]);
+        for k in 0..L {
+            (s[k], c[k]) = self.0[k].sin_cos();
+        }
+        (Lanes(s), Lanes(c))
+    }
+    #[inline(always)]
+    fn not_above(self, other: Self) -> u32 {
+        let mut mask = 0;
+        for k in 0..L {
+            mask |= u32::from(!(self.0[k] > other.0[k])) << k;
+        }
+        mask
+    }
+    #[inline(always)]
+    fn lift<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<Self, R, C> {
+        m.map(Self::splat)
+    }
+    #[inline(always)]
+    fn gather<const R: usize, const C: usize>(
+        f: impl FnMut(usize) -> SMatrix<f64, R, C>,
+    ) -> SMatrix<Self, R, C> {
+        let per_lane: [SMatrix<f64, R, C>; L] = std::array::from_fn(f);
+        SMatrix::from_fn(|r, c| Lanes(std::array::from_fn(|k| per_lane[k][(r, c)])))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each lane's arithmetic is the `f64` arithmetic: same bits, including the
+    /// non-associative cases and the special values.
+    #[test]
+    fn lanes_compute_what_f64_computes() {
+        let a = [0.1, -3.5e-300, f64::INFINITY, f64::NAN];
+        let b = [0.2, 7.0, -2.0, 1.0];
+        let (la, lb) = (Lanes(a), Lanes(b));
+        let same = |l: Lanes<4>, f: &dyn Fn(f64, f64) -> f64| {
+            for k in 0..4 {
+                assert_eq!(l.0[k].to_bits(), f(a[k], b[k]).to_bits(), "lane {k}");
+            }
+        };
+        same(la + lb, &|x, y| x + y);
+        same(la - lb, &|x, y| x - y);
+        same(la * lb, &|x, y| x * y);
+        same(la / lb, &|x, y| x / y);
+        same(la.sqrt(), &|x, _| x.sqrt());
+        same(la.max(lb), &|x, y| x.max(y));
+        same(la.sin_cos().0, &|x, _| x.sin());
+        same(la * 3.0, &|x, _| x * 3.0);
+        assert_eq!(la.not_above(lb), 0b1011);
+        assert_eq!(f64::NAN.not_above(0.0), 1);
+        assert_eq!(1.0.not_above(0.0), 0);
+    }
+
+    #[test]
+    fn gather_puts_lane_k_in_lane_k() {
+        let m: SMatrix<Lanes<3>, 2, 2> = Real::gather(|k| SMatrix::<f64, 2, 2>::repeat(k as f64));
+        for k in 0..3 {
+            assert_eq!(lane_of(&m, k), SMatrix::<f64, 2, 2>::repeat(k as f64));
+        }
+    }
+}
