@@ -7,7 +7,9 @@
 
 use coopsim_sim::Simulation;
 use coopsim_sim::dynamics::arm::{ArmKinematics, forward_kinematics, mass_matrix, rnea};
-use coopsim_sim::dynamics::chain::{ChainData, ChainFactor, update_dynamics, update_positions};
+use coopsim_sim::dynamics::chain::{
+    ChainAccel, ChainData, ChainFactor, update_dynamics, update_kkt, update_positions,
+};
 use coopsim_sim::dynamics::cholesky::Cholesky;
 use coopsim_sim::dynamics::spatial::*;
 use coopsim_sim::presets::preset;
@@ -62,6 +64,62 @@ fn closed_loop_evaluation(bencher: divan::Bencher, pair: &str) {
         .unwrap();
         black_box(&out);
     });
+}
+
+/// The plant's part of an evaluation for one run: positions, dynamics, KKT factor and
+/// one solve (no control law); compare with [`chain_dynamics_lanes`] per lane.
+#[divan::bench(args = PAIRS)]
+fn chain_dynamics(bencher: divan::Bencher, pair: &str) {
+    let (sim, x) = setup(pair);
+    let mut data = ChainData::default();
+    let mut out = ChainAccel::default();
+    let tau = ChainVec::repeat(1.0);
+    bencher.bench_local(|| {
+        let x = black_box(&x);
+        update_positions(&sim.model, &x.q, &mut data);
+        update_dynamics(&sim.model, &x.qd, &mut data);
+        update_kkt(&sim.model, &x.qd, &mut data).unwrap();
+        data.kkt.solve_into(&data, &tau, &mut out);
+        black_box(&out);
+    });
+}
+
+/// [`chain_dynamics`] for `L` runs at once, one per lane (`Lanes<L>`): divide by `L` for
+/// the time per run.
+/// (Three functions rather than divan's `consts`, which does not build for wasm32.)
+fn chain_dynamics_lanes<const L: usize>(bencher: divan::Bencher, pair: &str) {
+    let (sim, x) = setup(pair);
+    let spread = |v: &ChainVec, k: usize| {
+        ChainVec::<Lanes<L>>::from_fn(|r, _| {
+            Lanes(std::array::from_fn(|l| v[r] + 1e-3 * (l + k) as f64))
+        })
+    };
+    let (q, qd) = (spread(&x.q, 0), spread(&x.qd, 1));
+    let mut data = ChainData::<Lanes<L>>::default();
+    let mut out = ChainAccel::default();
+    let tau = ChainVec::repeat(Lanes([1.0; L]));
+    bencher.bench_local(|| {
+        update_positions(&sim.model, black_box(&q), &mut data);
+        update_dynamics(&sim.model, black_box(&qd), &mut data);
+        update_kkt(&sim.model, &qd, &mut data).unwrap();
+        data.kkt.solve_into(&data, &tau, &mut out);
+        black_box(&out);
+    });
+}
+
+#[divan::bench(args = PAIRS)]
+fn chain_dynamics_lanes_2(bencher: divan::Bencher, pair: &str) {
+    chain_dynamics_lanes::<2>(bencher, pair)
+}
+
+#[divan::bench(args = PAIRS)]
+fn chain_dynamics_lanes_4(bencher: divan::Bencher, pair: &str) {
+    chain_dynamics_lanes::<4>(bencher, pair)
+}
+
+#[divan::bench(args = PAIRS)]
+fn chain_dynamics_lanes_8(bencher: divan::Bencher, pair: &str) {
+    chain_dynamics_lanes::<8>(bencher, pair)
 }
 
 #[divan::bench(args = PAIRS)]

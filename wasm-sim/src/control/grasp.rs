@@ -22,7 +22,7 @@ pub struct Grasp<T = f64> {
 impl<T: Real> Default for Grasp<T> {
     fn default() -> Self {
         Self {
-            r: [Vec3::zeros(); 2],
+            r: [Vec3::zeroed(); 2],
         }
     }
 }
@@ -119,18 +119,18 @@ impl<T: Real> Grasp<T> {
 impl Grasp {
     /// The explicit matrices.
     pub fn matrices(&self) -> GraspMatrices {
-        let mut w = Mat6x12::zeros();
-        let mut w_pinv = Mat12x6::zeros();
-        let mut v = Mat12x6::zeros();
-        let mut v_pinv = Mat6x12::zeros();
+        let mut w = Mat6x12::zeroed();
+        let mut w_pinv = Mat12x6::zeroed();
+        let mut v = Mat12x6::zeroed();
+        let mut v_pinv = Mat6x12::zeroed();
         for k in 0..12 {
-            let mut e = Vec12::zeros();
+            let mut e = Vec12::zeroed();
             e[k] = 1.0;
             w.set_column(k, &self.w(&e));
             v_pinv.set_column(k, &self.v_pinv(&e));
         }
         for k in 0..6 {
-            let mut e = Vec6::zeros();
+            let mut e = Vec6::zeroed();
             e[k] = 1.0;
             w_pinv.set_column(k, &self.w_pinv(&e));
             v.set_column(k, &self.v(&e));

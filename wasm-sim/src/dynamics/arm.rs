@@ -34,12 +34,12 @@ impl<T: Real> Default for ArmKinematics<T> {
     fn default() -> Self {
         Self {
             frames: [Frame::identity(); MAX_JOINTS + 1],
-            point: [Vec3::zeros(); MAX_JOINTS + 1],
-            axis: [Vec3::zeros(); MAX_JOINTS],
+            point: [Vec3::zeroed(); MAX_JOINTS + 1],
+            axis: [Vec3::zeroed(); MAX_JOINTS],
             tool: Frame::identity(),
-            com: [Vec3::zeros(); MAX_JOINTS],
-            inertia: [Mat3::zeros(); MAX_JOINTS],
-            jacobian: Jac::zeros(),
+            com: [Vec3::zeroed(); MAX_JOINTS],
+            inertia: [Mat3::zeroed(); MAX_JOINTS],
+            jacobian: Jac::zeroed(),
         }
     }
 }
@@ -95,7 +95,7 @@ fn fk<T: Real, const N: usize>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinem
         kin.point[j] = o;
         let column = match model.joints[j].kind {
             JointType::Revolute => vec6(&z.cross(&(p - o)), &z),
-            JointType::Prismatic => vec6(&z, &Vec3::<T>::zeros()),
+            JointType::Prismatic => vec6(&z, &Vec3::<T>::zeroed()),
         };
         kin.jacobian.fixed_view_mut::<6, 1>(0, j).copy_from(&column);
     });
@@ -131,11 +131,11 @@ fn rnea_k<T: Real, const N: usize>(
 ) -> (JVec<T>, Vec6<T>) {
     let n = size::<N>(model.n);
     let gravity = T::lift(gravity);
-    let mut w = Vec3::<T>::zeros();
-    let mut wd = Vec3::<T>::zeros();
-    let mut a = Vec3::<T>::zeros();
-    let mut force = [Vec3::<T>::zeros(); MAX_JOINTS];
-    let mut moment = [Vec3::<T>::zeros(); MAX_JOINTS];
+    let mut w = Vec3::<T>::zeroed();
+    let mut wd = Vec3::<T>::zeroed();
+    let mut a = Vec3::<T>::zeroed();
+    let mut force = [Vec3::<T>::zeroed(); MAX_JOINTS];
+    let mut moment = [Vec3::<T>::zeroed(); MAX_JOINTS];
     for j in 0..n {
         let z = kin.axis[j];
         let zqd = z * qd[j];
@@ -159,9 +159,9 @@ fn rnea_k<T: Real, const N: usize>(
     }
     let rt = kin.tool.pos - kin.point[n];
     let a_tool = a + wd.cross(&rt) + w.cross(&w.cross(&rt));
-    let mut tau = JVec::<T>::zeros();
-    let mut f = Vec3::<T>::zeros();
-    let mut nm = Vec3::<T>::zeros();
+    let mut tau = JVec::<T>::zeroed();
+    let mut f = Vec3::<T>::zeroed();
+    let mut nm = Vec3::<T>::zeroed();
     steps!(rev N, n, j => {
         let o = kin.point[j];
         // nm is the moment about point j+1; shift it to point j, add body j's own terms.
@@ -186,15 +186,15 @@ fn rnea_k<T: Real, const N: usize>(
 /// inertia times `s_j`, Featherstone, *Rigid Body Dynamics Algorithms*, 2008, §6.2); its
 /// projection on joint `i <= j` is `M_ij = s_i . [f_j; n_j] = l_i . f_j + a_i . n_j`.
 pub fn mass_matrix<T: Real>(model: &ArmModel, kin: &ArmKinematics<T>) -> JMat<T> {
-    let mut m = JMat::<T>::zeros();
+    let mut m = JMat::<T>::zeroed();
     mass_matrix_into(model, kin, &mut m);
     m
 }
 
 /// [`mass_matrix`] written into `m` (its top-left n x n block; the rest untouched).
 pub fn mass_matrix_into<T: Real>(model: &ArmModel, kin: &ArmKinematics<T>, m: &mut JMat<T>) {
-    let mut g = JVec::<T>::zeros();
-    with_n!(model.n, N => crba::<T, N>(model, kin, &Vec3::zeros(), m, &mut g))
+    let mut g = JVec::<T>::zeroed();
+    with_n!(model.n, N => crba::<T, N>(model, kin, &Vec3::zeroed(), m, &mut g))
 }
 
 /// [`mass_matrix_into`] and the gravity torque `g(q)` of the true model ([`gravity_torque`]
@@ -220,18 +220,18 @@ fn crba<T: Real, const N: usize>(
 ) {
     let n = size::<N>(model.n);
     let gravity = &T::lift(gravity);
-    let mut axes = [(Vec3::<T>::zeros(), Vec3::<T>::zeros()); MAX_JOINTS];
+    let mut axes = [(Vec3::<T>::zeroed(), Vec3::<T>::zeroed()); MAX_JOINTS];
     for (j, s) in axes.iter_mut().enumerate().take(n) {
         let z = kin.axis[j];
         *s = match model.joints[j].kind {
             JointType::Revolute => (kin.point[j].cross(&z), z),
-            JointType::Prismatic => (z, Vec3::zeros()),
+            JointType::Prismatic => (z, Vec3::zeroed()),
         };
     }
     // Composite: mass, first moment sum(m c), inertia about the world origin.
     let mut mass = 0.0;
-    let mut first = Vec3::<T>::zeros();
-    let mut inertia_o = Mat3::<T>::zeros();
+    let mut first = Vec3::<T>::zeroed();
+    let mut inertia_o = Mat3::<T>::zeroed();
     // Columns written out at compile-time n (`steps`), so the triangular `0..=j` unrolls.
     steps!(rev N, n, j => {
         let body = &model.bodies[j];
@@ -240,7 +240,7 @@ fn crba<T: Real, const N: usize>(
         mass += body.mass;
         first += c * body_mass;
         inertia_o += kin.inertia[j]
-            + (Mat3::<T>::identity() * c.dot(&c) - c * c.transpose()) * body_mass;
+            + (identity3() * c.dot(&c) - c * c.transpose()) * body_mass;
         let (l, a) = &axes[j];
         let f = l * T::splat(mass) + a.cross(&first);
         let n0 = inertia_o * a + first.cross(l);
@@ -302,9 +302,9 @@ fn gravity_k<T: Real, const N: usize>(
 ) -> JVec<T> {
     let n = size::<N>(model.n);
     let gravity = &T::lift(gravity);
-    let mut tau = JVec::<T>::zeros();
+    let mut tau = JVec::<T>::zeroed();
     let mut mass = T::zero();
-    let mut first = Vec3::<T>::zeros();
+    let mut first = Vec3::<T>::zeroed();
     for j in (0..n).rev() {
         let m = mass_scale[j] * model.bodies[j].mass;
         mass += m;

@@ -137,14 +137,14 @@ impl<T: Real> Default for ChainData<T> {
             kin: [ArmKinematics::default(); 2],
             object: Frame::identity(),
             grasp: Grasp::default(),
-            drift: Vec6::zeros(),
-            v_ee: [Vec6::zeros(); 2],
-            v_o: Vec6::zeros(),
-            drift_rate: Vec6::zeros(),
-            mass: [JMat::zeros(); 2],
-            bias: [JVec::zeros(); 2],
-            gravity_torque: [JVec::zeros(); 2],
-            jdot_qd: [Vec6::zeros(); 2],
+            drift: Vec6::zeroed(),
+            v_ee: [Vec6::zeroed(); 2],
+            v_o: Vec6::zeroed(),
+            drift_rate: Vec6::zeroed(),
+            mass: [JMat::zeroed(); 2],
+            bias: [JVec::zeroed(); 2],
+            gravity_torque: [JVec::zeroed(); 2],
+            jdot_qd: [Vec6::zeroed(); 2],
             n: [0; 2],
             kkt: ChainFactor::default(),
         }
@@ -237,7 +237,7 @@ pub fn update_dynamics<T: Real>(model: &ChainModel, qd: &ChainVec<T>, data: &mut
             &mut data.mass[i],
             &mut data.gravity_torque[i],
         );
-        let (bias, jdot_qd) = rnea(arm, kin, &qd_i, &JVec::<T>::zeros(), &model.gravity);
+        let (bias, jdot_qd) = rnea(arm, kin, &qd_i, &JVec::<T>::zeroed(), &model.gravity);
         data.bias[i] = bias;
         data.jdot_qd[i] = jdot_qd;
     }
@@ -259,9 +259,9 @@ pub struct ChainAccel<T = f64> {
 impl<T: Real> Default for ChainAccel<T> {
     fn default() -> Self {
         Self {
-            qdd: ChainVec::zeros(),
-            vo_dot: Vec6::zeros(),
-            h: Vec12::zeros(),
+            qdd: ChainVec::zeroed(),
+            vo_dot: Vec6::zeroed(),
+            h: Vec12::zeroed(),
         }
     }
 }
@@ -301,13 +301,13 @@ impl<T: Real> Default for ChainFactor<T> {
     fn default() -> Self {
         Self {
             chol_m: [Cholesky::default(); 2],
-            l_inv_jt: [JacT::zeros(); 2],
+            l_inv_jt: [JacT::zeroed(); 2],
             chol_a: Cholesky::default(),
-            rhs_const: Vec12::zeros(),
-            mo_inv_bo: Vec6::zeros(),
+            rhs_const: Vec12::zeroed(),
+            mo_inv_bo: Vec6::zeroed(),
             mo_inv_lin: 0.0,
-            mo_inv_ang: Mat3::zeros(),
-            passive: [JVec::zeros(); 2],
+            mo_inv_ang: Mat3::zeroed(),
+            passive: [JVec::zeroed(); 2],
             faults: 0,
             fault_cause: [SingularChain::Constraint; MAX_LANES],
         }
@@ -398,7 +398,7 @@ impl<T: Real> ChainFactor<T> {
     ) -> Result<(), SingularChain> {
         let n = model.n();
         self.faults = 0;
-        let mut jminv_jt = [Mat6::<T>::zeros(); 2];
+        let mut jminv_jt = [Mat6::<T>::zeroed(); 2];
         for i in 0..2 {
             let (mass, jac) = (&data.mass[i], &data.kin[i].jacobian);
             let (block, factored) = with_n!(n[i], N => self.update_arm::<N>(i, mass, jac, n[i]));
@@ -418,15 +418,14 @@ impl<T: Real> ChainFactor<T> {
         let inertia_w = r_o * T::lift(&obj.inertia) * r_o.transpose();
         // A = blockdiag(J_i M_i^-1 J_i^T) + W^T M_o^-1 W, with the object block written out:
         // G_i^T M_o^-1 G_j = [[a I - S_i B S_j, -S_i B], [B S_j, B]], M_o^-1 = diag(a I, B).
-        let mut a = Mat12::<T>::zeros();
+        let mut a = Mat12::<T>::zeroed();
         let s = [skew(&data.grasp.r[0]), skew(&data.grasp.r[1])];
         let b_s = [mo_inv_ang * s[0], mo_inv_ang * s[1]];
         for i in 0..2 {
             let s_b = s[i] * mo_inv_ang;
             for j in 0..2 {
                 let (r, c) = (6 * i, 6 * j);
-                let top_left =
-                    Mat3::<T>::from_diagonal_element(T::splat(mo_inv_lin)) - s[i] * b_s[j];
+                let top_left = diagonal3(T::splat(mo_inv_lin)) - s[i] * b_s[j];
                 a.fixed_view_mut::<3, 3>(r, c).copy_from(&top_left);
                 a.fixed_view_mut::<3, 3>(r, c + 3).copy_from(&(-s_b));
                 a.fixed_view_mut::<3, 3>(r + 3, c).copy_from(&b_s[j]);
@@ -452,10 +451,10 @@ impl<T: Real> ChainFactor<T> {
             &(mo_inv_ang * ang(&b_o)),
         );
         // Constraint side: gamma_i = -Jdot_i qd_i + [w x (w x r_i); 0] - stabilisation.
-        let mut gamma = Vec12::<T>::zeros();
+        let mut gamma = Vec12::<T>::zeroed();
         for i in 0..2 {
             let r = data.grasp.r[i];
-            let centripetal = vec6(&omega.cross(&omega.cross(&r)), &Vec3::<T>::zeros());
+            let centripetal = vec6(&omega.cross(&omega.cross(&r)), &Vec3::<T>::zeroed());
             gamma
                 .fixed_rows_mut::<6>(6 * i)
                 .copy_from(&(centripetal - data.jdot_qd[i]));
@@ -539,7 +538,7 @@ impl<T: Real> ChainFactor<T> {
     pub fn solve_into(&self, data: &ChainData<T>, tau: &ChainVec<T>, out: &mut ChainAccel<T>) {
         let [n1, n2] = data.n;
         let taus = [arm_part(tau, 0, n1), arm_part(tau, n1, n2)];
-        let mut z = [JVec::<T>::zeros(); 2];
+        let mut z = [JVec::<T>::zeroed(); 2];
         let mut rhs = self.rhs_const;
         for i in 0..2 {
             let n = data.n[i];
@@ -587,7 +586,7 @@ fn column_array<T: Real>(b: &mut JacT<T>, c: usize) -> &mut [T; MAX_JOINTS] {
 /// The constraint Jacobian `J_c = [-G_2^T G_1^-T J_1, J_2]` with `c' = J_c qd` (6 x
 /// (n_1 + n_2) used).
 pub fn constraint_jacobian(data: &ChainData) -> SMatrix6xChain {
-    let mut jc = SMatrix6xChain::zeros();
+    let mut jc = SMatrix6xChain::zeroed();
     let [n1, n2] = data.n;
     for k in 0..n1 {
         let col1 = data.kin[0].jacobian.column(k).into_owned();
@@ -625,7 +624,7 @@ pub fn project(
     // 6 + 6 chain projects to the same bits as before.
     let correct = |data: &ChainData, c: &Vec6| -> Option<ChainVec> {
         let jc = constraint_jacobian(data);
-        let mut minv = [JMat::zeros(); 2];
+        let mut minv = [JMat::zeroed(); 2];
         for i in 0..2 {
             let m = mass_matrix(&model.arms[i], &data.kin[i]);
             minv[i] = Cholesky::new_n(&m, model.arms[i].n)
@@ -633,8 +632,8 @@ pub fn project(
                 .solve_matrix(&JMat::identity());
         }
         // T = J_c M^-1 (6 x nt) and B = M^-1 J_c^T (nt x 6).
-        let mut t = SMatrix6xChain::zeros();
-        let mut b = SMatrix6xChain::zeros();
+        let mut t = SMatrix6xChain::zeroed();
+        let mut b = SMatrix6xChain::zeroed();
         for i in 0..2 {
             let (o, n) = (model.offset(i), model.arms[i].n);
             for r in 0..6 {
@@ -652,7 +651,7 @@ pub fn project(
                 }
             }
         }
-        let mut s = Mat6::zeros();
+        let mut s = Mat6::zeroed();
         for c in 0..6 {
             for r in 0..6 {
                 let mut v = t[(r, 0)] * jc[(c, 0)];
@@ -663,7 +662,7 @@ pub fn project(
             }
         }
         let lambda = Cholesky::new(&s)?.solve(c);
-        let mut out = ChainVec::zeros();
+        let mut out = ChainVec::zeroed();
         for r in 0..nt {
             let mut v = b[(0, r)] * lambda[0];
             for k in 1..6 {
@@ -685,7 +684,7 @@ pub fn project(
         update_positions(model, q, data);
     }
     let jc = constraint_jacobian(data);
-    let mut c_rate = Vec6::zeros();
+    let mut c_rate = Vec6::zeroed();
     for r in 0..6 {
         let mut v = jc[(r, 0)] * qd[0];
         for k in 1..nt {

@@ -16,8 +16,9 @@
 //! Model parameters (masses, inertias, link geometry, gravity) stay `f64`, shared by the
 //! lanes; [`Real::splat`] and [`Real::lift`] broadcast them where they meet state.
 
-use nalgebra::{SMatrix, Scalar};
+use nalgebra::{ArrayStorage, Matrix3, SMatrix, Scalar};
 use num_traits::{One, Zero};
+use std::cmp::Ordering;
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
@@ -77,6 +78,34 @@ pub fn lane_of<T: Real, const R: usize, const C: usize>(
     m.map(|x| x.lane(k))
 }
 
+/// Zero matrices from an array literal. nalgebra's `zeros()` fills the storage through an
+/// iterator, which the compiler turns into a memset for `f64` but, measured, not for
+/// [`Lanes`] (a store and reload per entry: a third of a batch evaluation); this is a
+/// memset for both.
+pub trait Zeroed {
+    fn zeroed() -> Self;
+}
+
+impl<T: Real, const R: usize, const C: usize> Zeroed for SMatrix<T, R, C> {
+    #[inline(always)]
+    fn zeroed() -> Self {
+        SMatrix::from_array_storage(ArrayStorage([[T::zero(); R]; C]))
+    }
+}
+
+/// The 3 x 3 identity (written out, see [`Zeroed`]).
+#[inline(always)]
+pub fn identity3<T: Real>() -> Matrix3<T> {
+    diagonal3(T::one())
+}
+
+/// `x I` (3 x 3), as nalgebra's `from_diagonal_element` (see [`Zeroed`]).
+#[inline(always)]
+pub fn diagonal3<T: Real>(x: T) -> Matrix3<T> {
+    let o = T::zero();
+    Matrix3::new(x, o, o, o, x, o, o, o, x)
+}
+
 impl Real for f64 {
     const LANES: usize = 1;
 
@@ -110,7 +139,7 @@ impl Real for f64 {
     }
     #[inline(always)]
     fn not_above(self, other: Self) -> u32 {
-        u32::from(!(self > other))
+        u32::from(self.partial_cmp(&other) != Some(Ordering::Greater))
     }
     #[inline(always)]
     fn lift<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<Self, R, C> {
@@ -253,7 +282,7 @@ impl<const L: usize> Real for Lanes<L> {
     fn not_above(self, other: Self) -> u32 {
         let mut mask = 0;
         for k in 0..L {
-            mask |= u32::from(!(self.0[k] > other.0[k])) << k;
+            mask |= u32::from(self.0[k].partial_cmp(&other.0[k]) != Some(Ordering::Greater)) << k;
         }
         mask
     }

@@ -16,7 +16,7 @@
 //! nalgebra forms them), so that a 6-joint arm gives the same bits as the 6x6 code it
 //! replaced (see `tests/tests/dh_regression.rs`).
 
-pub use crate::dynamics::real::{Lanes, MAX_LANES, Real, lane_of};
+pub use crate::dynamics::real::{Lanes, MAX_LANES, Real, Zeroed, diagonal3, identity3, lane_of};
 use nalgebra::{Matrix3, Quaternion, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 pub type Vec3<T = f64> = Vector3<T>;
@@ -162,7 +162,7 @@ pub fn jac_t_mul<T: Real>(j: &Jac<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
 #[inline(always)]
 pub(crate) fn jac_t_mul_k<T: Real, const N: usize>(j: &Jac<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
     let n = size::<N>(n);
-    let mut out = JVec::<T>::zeros();
+    let mut out = JVec::<T>::zeroed();
     for c in 0..n {
         let mut s = j[(0, c)] * y[0];
         for k in 1..6 {
@@ -182,7 +182,7 @@ pub fn jac_mul_mat<T: Real>(j: &Jac<T>, b: &JacT<T>, n: usize) -> Mat6<T> {
 #[inline(always)]
 pub(crate) fn jac_mul_mat_k<T: Real, const N: usize>(j: &Jac<T>, b: &JacT<T>, n: usize) -> Mat6<T> {
     let n = size::<N>(n);
-    let mut out = Mat6::<T>::zeros();
+    let mut out = Mat6::<T>::zeroed();
     for c in 0..6 {
         let mut col: Vec6<T> = j.fixed_view::<6, 1>(0, 0) * b[(0, c)];
         for k in 1..n {
@@ -197,7 +197,7 @@ pub(crate) fn jac_mul_mat_k<T: Real, const N: usize>(j: &Jac<T>, b: &JacT<T>, n:
 #[inline(always)]
 pub(crate) fn jact_gram_k<T: Real, const N: usize>(b: &JacT<T>, n: usize) -> Mat6<T> {
     let n = size::<N>(n);
-    let mut out = Mat6::<T>::zeros();
+    let mut out = Mat6::<T>::zeroed();
     for c in 0..6 {
         for r in c..6 {
             let mut s = b[(0, r)] * b[(0, c)];
@@ -233,7 +233,7 @@ pub fn jact_mul<T: Real>(b: &JacT<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
 #[inline(always)]
 pub(crate) fn jact_mul_k<T: Real, const N: usize>(b: &JacT<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
     let n = size::<N>(n);
-    let mut out = JVec::<T>::zeros();
+    let mut out = JVec::<T>::zeroed();
     for r in 0..n {
         out[r] = b[(r, 0)] * y[0];
     }
@@ -254,7 +254,7 @@ pub fn jmat_mul<T: Real>(m: &JMat<T>, x: &JVec<T>, n: usize) -> JVec<T> {
 #[inline(always)]
 fn jmat_mul_k<T: Real, const N: usize>(m: &JMat<T>, x: &JVec<T>, n: usize) -> JVec<T> {
     let n = size::<N>(n);
-    let mut out = JVec::<T>::zeros();
+    let mut out = JVec::<T>::zeroed();
     for r in 0..n {
         out[r] = m[(r, 0)] * x[0];
     }
@@ -287,7 +287,7 @@ pub fn dot_n<const C: usize>(a: &SVector<f64, C>, b: &SVector<f64, C>, n: usize)
 /// Arm `i`'s part of a stacked chain vector (`offset` = n_1 for arm 2, 0 for arm 1).
 #[inline]
 pub fn arm_part<T: Real>(v: &ChainVec<T>, offset: usize, n: usize) -> JVec<T> {
-    let mut out = JVec::<T>::zeros();
+    let mut out = JVec::<T>::zeroed();
     out.rows_mut(0, n).copy_from(&v.rows(offset, n));
     out
 }
@@ -295,7 +295,7 @@ pub fn arm_part<T: Real>(v: &ChainVec<T>, offset: usize, n: usize) -> JVec<T> {
 /// Stacks two arms' vectors: `[a (n_1); b (n_2)]`.
 #[inline]
 pub fn stack_arms<T: Real>(a: &JVec<T>, n1: usize, b: &JVec<T>, n2: usize) -> ChainVec<T> {
-    let mut v = ChainVec::<T>::zeros();
+    let mut v = ChainVec::<T>::zeroed();
     v.rows_mut(0, n1).copy_from(&a.rows(0, n1));
     v.rows_mut(n1, n2).copy_from(&b.rows(0, n2));
     v
@@ -306,7 +306,7 @@ pub fn chain_vec(a: &[f64], b: &[f64]) -> Option<ChainVec> {
     if a.len() > MAX_JOINTS || b.len() > MAX_JOINTS {
         return None;
     }
-    let mut v = ChainVec::zeros();
+    let mut v = ChainVec::zeroed();
     v.as_mut_slice()[..a.len()].copy_from_slice(a);
     v.as_mut_slice()[a.len()..a.len() + b.len()].copy_from_slice(b);
     Some(v)
@@ -314,7 +314,7 @@ pub fn chain_vec(a: &[f64], b: &[f64]) -> Option<ChainVec> {
 
 /// A joint vector from a slice of at most [`MAX_JOINTS`] values (the rest zero).
 pub fn jvec(a: &[f64]) -> JVec {
-    let mut v = JVec::zeros();
+    let mut v = JVec::zeroed();
     for (k, x) in a.iter().take(MAX_JOINTS).enumerate() {
         v[k] = *x;
     }
@@ -364,8 +364,8 @@ impl<T: Real> Frame<T> {
     #[inline]
     pub fn identity() -> Self {
         Self {
-            rot: Mat3::<T>::identity(),
-            pos: Vec3::<T>::zeros(),
+            rot: identity3(),
+            pos: Vec3::<T>::zeroed(),
         }
     }
 
@@ -512,7 +512,7 @@ pub fn rotation_vector(q: &Quat) -> Vec3 {
     let q = positive_scalar(*q);
     let s = q.imag().norm();
     if s < 1e-300 {
-        return Vec3::zeros();
+        return Vec3::zeroed();
     }
     q.imag() * (2.0 * s.atan2(q.w) / s)
 }
@@ -542,7 +542,7 @@ pub fn halves<T: Real>(v: &Vec12<T>) -> [Vec6<T>; 2] {
 /// Stacks two 6-vectors.
 #[inline]
 pub fn stack<T: Real>(a: &Vec6<T>, b: &Vec6<T>) -> Vec12<T> {
-    let mut v = Vec12::<T>::zeros();
+    let mut v = Vec12::<T>::zeroed();
     v.fixed_rows_mut::<6>(0).copy_from(a);
     v.fixed_rows_mut::<6>(6).copy_from(b);
     v
