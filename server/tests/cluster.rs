@@ -99,6 +99,20 @@ async fn metric(http: &reqwest::Client, base: &str, name: &str) -> f64 {
         .unwrap()
 }
 
+/// The rows of sweep `id` stored in the database so far.
+async fn stored_rows(url: &str, id: u64) -> f64 {
+    let (client, conn) = tokio_postgres::connect(url, tokio_postgres::NoTls)
+        .await
+        .unwrap();
+    tokio::spawn(conn);
+    let job = i64::try_from(id).unwrap();
+    let row = client
+        .query_one("SELECT COUNT(*) FROM sweep_rows WHERE job = $1", &[&job])
+        .await
+        .unwrap();
+    row.get::<_, i64>(0) as f64
+}
+
 fn sweep_body(runs: usize, duration: f64) -> Value {
     let masses: Vec<f64> = (0..runs).map(|i| 2.5 + 0.002 * i as f64).collect();
     json!({"sweep": {
@@ -113,7 +127,7 @@ fn sweep_body(runs: usize, duration: f64) -> Value {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_instances_share_a_256_run_sweep_and_a_kill_9_loses_no_run() {
     let _serial = SERIAL.lock().await;
-    let (_url, mut procs) = cluster(3);
+    let (url, mut procs) = cluster(3);
     let http = reqwest::Client::new();
     let bases: Vec<String> = procs.iter().map(|p| p.base.clone()).collect();
     let id = submit(&http, &bases[0], &sweep_body(256, 0.5)).await;
@@ -138,6 +152,21 @@ async fn three_instances_share_a_256_run_sweep_and_a_kill_9_loses_no_run() {
         "too late to kill: {j}"
     );
     let mut c = procs.pop().unwrap();
+    /// Runs the two survivors can hold completed but not yet stored (`--workers 1`).
+    const IN_FLIGHT: f64 = 2.0;
+    // Freeze C first (SIGSTOP: it completes nothing more), then read the survivors' counts
+    // and the rows stored so far: every row missing then is A's or B's work, counted after
+    // their reads except for the run each survivor may have completed (counted) but not yet
+    // stored at the reads: `IN_FLIGHT` (one worker each). Comparing the three counts with
+    // 256 raced: C can finish a run between a read of its count and the kill.
+    let stopped = std::process::Command::new("kill")
+        .args(["-STOP", &c.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(stopped.success());
+    let a_before = metric(&http, &bases[0], "coopsim_runs_total").await;
+    let b_before = metric(&http, &bases[1], "coopsim_runs_total").await;
+    let stored = stored_rows(&url, id).await;
     c.child.kill().unwrap(); // SIGKILL: no shutdown code runs, its lease stays
     c.child.wait().unwrap();
     let j = wait(&http, &bases[1], id, terminal).await;
@@ -156,8 +185,10 @@ async fn three_instances_share_a_256_run_sweep_and_a_kill_9_loses_no_run() {
     let b_ran = metric(&http, &bases[1], "coopsim_runs_total").await;
     assert!(a_ran > 0.0 && b_ran > 0.0 && c_ran > 0.0);
     assert!(
-        a_ran + b_ran + c_ran >= 256.0,
-        "{a_ran} + {b_ran} + {c_ran}"
+        (a_ran - a_before) + (b_ran - b_before) + IN_FLIGHT >= 256.0 - stored,
+        "the survivors ran {} + {} runs after C stopped, {stored} of 256 rows were stored",
+        a_ran - a_before,
+        b_ran - b_before
     );
     let takeovers = metric(&http, &bases[0], "coopsim_lease_takeovers_total").await
         + metric(&http, &bases[1], "coopsim_lease_takeovers_total").await;
