@@ -55,6 +55,10 @@ if [ "$what" = test ]; then
     # Not Debian's binaryen: its wasm-opt 108 corrupts wasm-bindgen output.
     apt_install chromium chromium-driver wrk
   fi
+  # server/tests/cluster.rs freezes an instance with kill -STOP (procps' kill).
+  if [ ! -x /bin/kill ] && [ ! -x /usr/bin/kill ]; then
+    apt_install procps
+  fi
   # The PostgreSQL store's tests start a throw-away cluster from Debian's package.
   if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
     apt_install postgresql
