@@ -154,8 +154,8 @@ fn rnea_k<T: Real, const N: usize>(
         let ac = a + wd.cross(&rc) + w.cross(&w.cross(&rc));
         let body = &model.bodies[j];
         force[j] = (ac - gravity) * T::splat(body.mass);
-        let iw = kin.inertia[j] * w;
-        moment[j] = kin.inertia[j] * wd + w.cross(&iw);
+        let iw = mul3v(&kin.inertia[j], &w);
+        moment[j] = mul3v(&kin.inertia[j], &wd) + w.cross(&iw);
     }
     let rt = kin.tool.pos - kin.point[n];
     let a_tool = a + wd.cross(&rt) + w.cross(&w.cross(&rt));
@@ -240,10 +240,10 @@ fn crba<T: Real, const N: usize>(
         mass += body.mass;
         first += c * body_mass;
         inertia_o += kin.inertia[j]
-            + (identity3() * c.dot(&c) - c * c.transpose()) * body_mass;
+            + (identity3() * c.dot(&c) - outer3(&c, &c)) * body_mass;
         let (l, a) = &axes[j];
         let f = l * T::splat(mass) + a.cross(&first);
-        let n0 = inertia_o * a + first.cross(l);
+        let n0 = mul3v(&inertia_o, a) + first.cross(l);
         for i in 0..=j {
             let (li, ai) = &axes[i];
             let v = li.dot(&f) + ai.dot(&n0);

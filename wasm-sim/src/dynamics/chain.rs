@@ -414,18 +414,18 @@ impl<T: Real> ChainFactor<T> {
         let obj = &model.object;
         let r_o = data.object.rot;
         let mo_inv_lin = 1.0 / obj.mass;
-        let mo_inv_ang = r_o * T::lift(&obj.inertia_inv) * r_o.transpose();
-        let inertia_w = r_o * T::lift(&obj.inertia) * r_o.transpose();
+        let mo_inv_ang = mul3_t(&mul3(&r_o, &T::lift(&obj.inertia_inv)), &r_o);
+        let inertia_w = mul3_t(&mul3(&r_o, &T::lift(&obj.inertia)), &r_o);
         // A = blockdiag(J_i M_i^-1 J_i^T) + W^T M_o^-1 W, with the object block written out:
         // G_i^T M_o^-1 G_j = [[a I - S_i B S_j, -S_i B], [B S_j, B]], M_o^-1 = diag(a I, B).
         let mut a = Mat12::<T>::zeroed();
         let s = [skew(&data.grasp.r[0]), skew(&data.grasp.r[1])];
-        let b_s = [mo_inv_ang * s[0], mo_inv_ang * s[1]];
+        let b_s = [mul3(&mo_inv_ang, &s[0]), mul3(&mo_inv_ang, &s[1])];
         for i in 0..2 {
-            let s_b = s[i] * mo_inv_ang;
+            let s_b = mul3(&s[i], &mo_inv_ang);
             for j in 0..2 {
                 let (r, c) = (6 * i, 6 * j);
-                let top_left = diagonal3(T::splat(mo_inv_lin)) - s[i] * b_s[j];
+                let top_left = diagonal3(T::splat(mo_inv_lin)) - mul3(&s[i], &b_s[j]);
                 a.fixed_view_mut::<3, 3>(r, c).copy_from(&top_left);
                 a.fixed_view_mut::<3, 3>(r, c + 3).copy_from(&(-s_b));
                 a.fixed_view_mut::<3, 3>(r + 3, c).copy_from(&b_s[j]);
@@ -444,11 +444,11 @@ impl<T: Real> ChainFactor<T> {
         let omega = ang(data.v_o);
         let b_o = -vec6(
             &T::lift(&(-obj.mass * model.gravity)),
-            &omega.cross(&(inertia_w * omega)),
+            &omega.cross(&mul3v(&inertia_w, &omega)),
         );
         let mo_inv_bo = vec6(
             &(lin(&b_o) * T::splat(mo_inv_lin)),
-            &(mo_inv_ang * ang(&b_o)),
+            &mul3v(&mo_inv_ang, &ang(&b_o)),
         );
         // Constraint side: gamma_i = -Jdot_i qd_i + [w x (w x r_i); 0] - stabilisation.
         let mut gamma = Vec12::<T>::zeroed();
@@ -570,7 +570,7 @@ impl<T: Real> ChainFactor<T> {
         out.vo_dot = self.mo_inv_bo
             + vec6(
                 &(lin(&wh) * T::splat(self.mo_inv_lin)),
-                &(self.mo_inv_ang * ang(&wh)),
+                &mul3v(&self.mo_inv_ang, &ang(&wh)),
             );
     }
 }

@@ -266,12 +266,73 @@ fn jmat_mul_k<T: Real, const N: usize>(m: &JMat<T>, x: &JVec<T>, n: usize) -> JV
     out
 }
 
+/// `A B` for 3 x 3 matrices, written out with nalgebra's summation order
+/// (`((a_i0 b_0j + a_i1 b_1j) + a_i2 b_2j)`, the same bits). nalgebra's generic product
+/// is not inlined for [`Lanes`] and multiplies by its `alpha = 1` and `beta` there.
+#[inline(always)]
+pub fn mul3<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
+    let e =
+        |i: usize, j: usize| a[(i, 0)] * b[(0, j)] + a[(i, 1)] * b[(1, j)] + a[(i, 2)] * b[(2, j)];
+    Mat3::new(
+        e(0, 0),
+        e(0, 1),
+        e(0, 2),
+        e(1, 0),
+        e(1, 1),
+        e(1, 2),
+        e(2, 0),
+        e(2, 1),
+        e(2, 2),
+    )
+}
+
+/// `A B^T` for 3 x 3 matrices (as `A * B.transpose()`, the same bits).
+#[inline(always)]
+pub fn mul3_t<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
+    let e =
+        |i: usize, j: usize| a[(i, 0)] * b[(j, 0)] + a[(i, 1)] * b[(j, 1)] + a[(i, 2)] * b[(j, 2)];
+    Mat3::new(
+        e(0, 0),
+        e(0, 1),
+        e(0, 2),
+        e(1, 0),
+        e(1, 1),
+        e(1, 2),
+        e(2, 0),
+        e(2, 1),
+        e(2, 2),
+    )
+}
+
+/// `A v` for a 3 x 3 matrix (nalgebra's summation order, the same bits).
+#[inline(always)]
+pub fn mul3v<T: Real>(a: &Mat3<T>, v: &Vec3<T>) -> Vec3<T> {
+    let e = |i: usize| a[(i, 0)] * v[0] + a[(i, 1)] * v[1] + a[(i, 2)] * v[2];
+    Vec3::new(e(0), e(1), e(2))
+}
+
+/// `u v^T` (as nalgebra's `u * v.transpose()`, the same bits).
+#[inline(always)]
+pub fn outer3<T: Real>(u: &Vec3<T>, v: &Vec3<T>) -> Mat3<T> {
+    Mat3::new(
+        u[0] * v[0],
+        u[0] * v[1],
+        u[0] * v[2],
+        u[1] * v[0],
+        u[1] * v[1],
+        u[1] * v[2],
+        u[2] * v[0],
+        u[2] * v[1],
+        u[2] * v[2],
+    )
+}
+
 /// `R I R^T` for a symmetric `I` (an inertia to world axes): `T = R I`, then only the
 /// six entries of the symmetric result, `(T R^T)_ab = T_a . R_b` for `a <= b` (45 + 30
 /// flops instead of 90).
 #[inline(always)]
 pub fn rotate_symmetric<T: Real>(r: &Mat3<T>, i: &Mat3<T>) -> Mat3<T> {
-    let t = r * i;
+    let t = mul3(r, i);
     let e =
         |a: usize, b: usize| t[(a, 0)] * r[(b, 0)] + t[(a, 1)] * r[(b, 1)] + t[(a, 2)] * r[(b, 2)];
     let (xx, xy, xz, yy, yz, zz) = (e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2));
@@ -391,8 +452,8 @@ impl<T: Real> Frame<T> {
     #[inline]
     pub fn compose(&self, other: &Frame<T>) -> Frame<T> {
         Frame {
-            rot: self.rot * other.rot,
-            pos: self.pos + self.rot * other.pos,
+            rot: mul3(&self.rot, &other.rot),
+            pos: self.pos + mul3v(&self.rot, &other.pos),
         }
     }
 
@@ -401,13 +462,13 @@ impl<T: Real> Frame<T> {
         let rt = self.rot.transpose();
         Frame {
             rot: rt,
-            pos: -(rt * self.pos),
+            pos: -mul3v(&rt, &self.pos),
         }
     }
 
     #[inline]
     pub fn transform_point(&self, p: &Vec3<T>) -> Vec3<T> {
-        self.pos + self.rot * p
+        self.pos + mul3v(&self.rot, p)
     }
 }
 
