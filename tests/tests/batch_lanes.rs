@@ -184,3 +184,188 @@ fn a_failed_lane_reports_its_scalar_error_and_spares_the_others() {
         );
     }
 }
+
+/// Whole trajectories: L runs of one model with different gains, set-points and initial
+/// states, stepped together (`evaluate_lanes_into`, `step_lanes`), equal their scalar
+/// runs (`Simulation::evaluate_at`, `Simulation::step`) in every state and every
+/// evaluation, bit for bit, step after step: the control law with its per-lane
+/// quaternion signs, the force loop (algebraic; sampled with per-lane noise), masked
+/// torque saturation and the integrator.
+mod trajectories {
+    use super::*;
+    use coopsim_sim::control::laws::{Controller, ControllerState};
+    use coopsim_sim::sim::closed_loop::{Evaluation, State, evaluate_lanes_into, step_lanes};
+
+    /// `L` variants of a preset: gains, set-points and initial joint positions differ.
+    fn variants<const L: usize>(name: &str, seed: u64) -> Vec<Simulation> {
+        let mut seed = seed;
+        (0..L)
+            .map(|_| {
+                let mut sim = Simulation::new(&preset(name)).unwrap();
+                let c = &mut sim.controller;
+                c.kp *= 1.0 + 0.3 * noise(&mut seed);
+                c.kd *= 1.0 + 0.3 * noise(&mut seed);
+                for i in 0..2 {
+                    for r in 0..3 {
+                        c.setpoints.p_d[i][r] += 0.01 * noise(&mut seed);
+                    }
+                }
+                for j in 0..sim.model.dofs() {
+                    sim.x0.q[j] += 0.02 * noise(&mut seed);
+                }
+                sim
+            })
+            .collect()
+    }
+
+    /// Steps `sims` as scalar runs and as one batch for `steps` steps and compares.
+    fn check<const L: usize>(sims: &[Simulation], steps: usize, what: &str) {
+        let model = &sims[0].model;
+        let dt = sims[0].dt;
+        let integrator = sims[0].integrator;
+        let sampled = |s: &Simulation| {
+            s.controller
+                .force_feedback
+                .filter(|f| f.mode == coopsim_api::ForceFeedbackMode::Sampled)
+        };
+        // Scalar runs: the states and evaluations of every step.
+        let scalar: Vec<Vec<(State, Evaluation)>> = sims
+            .iter()
+            .map(|sim| {
+                let mut data = ChainData::default();
+                let mut cstate = sim.initial_controller_state(&mut data);
+                let mut x = sim.x0;
+                let mut out = Vec::new();
+                for n in 0..steps {
+                    let t = n as f64 * dt;
+                    let eval = sim.evaluate_at(&x, &mut cstate, t, &mut data).unwrap();
+                    out.push((x, eval));
+                    x = sim.step(&x, &eval, &cstate, t, &mut data).unwrap();
+                    if let Some(ff) = sampled(sim) {
+                        cstate.measure(&ff, &eval.h_int, dt, false);
+                    }
+                }
+                out
+            })
+            .collect();
+        // The batch.
+        let ctrls: Vec<&Controller> = sims.iter().map(|s| &s.controller).collect();
+        let ctrl = Controller::<Lanes<L>>::gather(&ctrls).unwrap();
+        let states: Vec<ControllerState> = sims
+            .iter()
+            .map(|s| s.initial_controller_state(&mut ChainData::default()))
+            .collect();
+        let mut cstate = ControllerState::gather(&states.iter().collect::<Vec<_>>());
+        let x0: Vec<&State> = sims.iter().map(|s| &s.x0).collect();
+        let mut x = State::<Lanes<L>>::gather(&x0);
+        let mut data = ChainData::<Lanes<L>>::default();
+        let (mut eval, mut stage) = (Evaluation::default(), Evaluation::default());
+        let mut fail = |k: usize, e| panic!("{what}: lane {k} failed: {e}");
+        for n in 0..steps {
+            let t = Lanes([n as f64 * dt; L]);
+            evaluate_lanes_into(
+                model, &ctrl, &cstate, &x, t, &mut data, &mut eval, &mut fail,
+            );
+            cstate.q_ref = eval.action.q;
+            for (k, run) in scalar.iter().enumerate() {
+                let (xs, es) = &run[n];
+                let at = format!("{what}, lane {k} of {L}, step {n}");
+                assert_eq!(text(&x.lane(k)), text(xs), "{at}: state");
+                assert_eq!(text(&lane_of(&eval.tau, k)), text(&es.tau), "{at}: tau");
+                assert_eq!(
+                    text(&lane_of(&eval.accel.h, k)),
+                    text(&es.accel.h),
+                    "{at}: h"
+                );
+                assert_eq!(
+                    text(&lane_of(&eval.derivative.power, k)),
+                    text(&es.derivative.power),
+                    "{at}: power"
+                );
+                assert_eq!(
+                    eval.saturated & (1 << k) != 0,
+                    es.saturated != 0,
+                    "{at}: saturation"
+                );
+                assert_eq!(
+                    text(&quat_lane(&eval.action.q_err[1], k)),
+                    text(&es.action.q_err[1]),
+                    "{at}: quaternion error"
+                );
+            }
+            let next = step_lanes(
+                model, &ctrl, integrator, dt, &x, &eval, &cstate, t, &mut data, &mut stage,
+                &mut fail,
+            );
+            if let Some(ff) = &ctrl.force_feedback
+                && ff.mode == coopsim_api::ForceFeedbackMode::Sampled
+            {
+                cstate.measure(ff, &eval.h_int, dt, false);
+            }
+            x = next;
+        }
+    }
+
+    #[test]
+    fn puma_pair_pd_and_filtered() {
+        check::<4>(
+            &variants::<4>("inconsistent_pd", 11),
+            300,
+            "inconsistent_pd",
+        );
+        check::<2>(
+            &variants::<2>("inconsistent_filtered", 12),
+            200,
+            "inconsistent_filtered",
+        );
+    }
+
+    #[test]
+    fn puma_pair_force_loops() {
+        check::<4>(&variants::<4>("force_feedback", 13), 200, "force_feedback");
+        // Sampled with sensor noise: each lane draws from its own generator.
+        let mut sims = variants::<4>("force_feedback_sampled", 14);
+        for (k, s) in sims.iter_mut().enumerate() {
+            let ff = s.controller.force_feedback.as_mut().unwrap();
+            ff.noise_std = Vec6::repeat(0.5 * k as f64);
+            ff.seed = 7 + k as u64;
+        }
+        check::<4>(&sims, 200, "force_feedback_sampled with noise");
+    }
+
+    #[test]
+    fn torque_saturation_is_masked_per_lane() {
+        // Lanes 1 and 3 saturate (tight limits), lanes 0 and 2 never do.
+        let mut sims = variants::<4>("inconsistent_pd", 15);
+        for (k, s) in sims.iter_mut().enumerate() {
+            let limit = if k % 2 == 1 { 5.0 } else { 1e9 };
+            s.controller.saturation = Some(ChainVec::repeat(limit));
+        }
+        let saturates = |s: &Simulation| {
+            let mut data = ChainData::default();
+            let mut cstate = s.initial_controller_state(&mut data);
+            s.evaluate_at(&s.x0, &mut cstate, 0.0, &mut data)
+                .unwrap()
+                .saturated
+                != 0
+        };
+        let pattern: Vec<bool> = sims.iter().map(saturates).collect();
+        assert_eq!(pattern, [false, true, false, true]);
+        check::<4>(&sims, 200, "saturation");
+    }
+
+    #[test]
+    fn panda_pair_and_panda_ur5() {
+        check::<4>(&variants::<4>("panda_pair", 16), 150, "panda_pair");
+        check::<2>(&variants::<2>("panda_ur5", 17), 150, "panda_ur5");
+    }
+
+    /// Controllers of different structure cannot share a batch.
+    #[test]
+    fn different_laws_do_not_gather() {
+        let a = Simulation::new(&preset("inconsistent_pd")).unwrap();
+        let b = Simulation::new(&preset("force_feedback")).unwrap();
+        assert!(Controller::<Lanes<2>>::gather(&[&a.controller, &b.controller]).is_err());
+        assert!(Controller::<Lanes<2>>::gather(&[&a.controller]).is_err());
+    }
+}

@@ -2,25 +2,28 @@
 //! internal-force feedback (55)-(56), imperfect gravity compensation (60), and a
 //! zero-torque law for passive tests.
 
-use crate::control::taskspace::{EndEffectorSetpoints, ee_error};
+use crate::control::taskspace::{EndEffectorSetpoints, ee_error_quat};
 use crate::dynamics::arm::{gravity_torque, potential_energy};
 use crate::dynamics::chain::{ChainData, ChainModel};
 use crate::dynamics::spatial::*;
 use crate::sim::rng::Rng;
 use coopsim_api::{ControlLaw, ForceFeedbackMode, QuaternionBranch};
+use nalgebra::Quaternion;
 
 /// Internal-force feedback (55)-(56).
+///
+/// Over the scalar `T` ([`Real`]): one run's gains, or one run's per lane.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ForceFeedback {
+pub struct ForceFeedback<T = f64> {
     /// Diagonal of K_f.
-    pub kf: Vec6,
+    pub kf: Vec6<T>,
     /// h_int,d [N, N m].
-    pub h_int_d: Vec6,
+    pub h_int_d: Vec6<T>,
     pub mode: ForceFeedbackMode,
     /// Sensor noise standard deviations (sampled mode) [N, N m].
-    pub noise_std: Vec6,
+    pub noise_std: Vec6<T>,
     /// Low-pass time constant (sampled mode) [s]; 0 = none.
-    pub lowpass_time_constant: f64,
+    pub lowpass_time_constant: T,
     pub seed: u64,
 }
 
@@ -36,42 +39,47 @@ impl ForceFeedback {
 
 /// The controller's gravity model: g_e-hat = g-hat + J^T W^+ g_o-hat (60).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GravityCompensation {
+pub struct GravityCompensation<T = f64> {
     pub enabled: bool,
     /// Estimated object mass [kg].
-    pub object_mass: f64,
+    pub object_mass: T,
     /// Body-mass factors of the controller's arm models (per arm, n_i used).
-    pub link_mass_scale: [JVec; 2],
+    pub link_mass_scale: [JVec<T>; 2],
     /// True when the estimate equals the true model (perfect compensation).
     pub exact: bool,
 }
 
 /// The immutable controller.
+///
+/// Over the scalar `T` ([`Real`]): one run's controller, or one per lane of a batch
+/// ([`Controller::gather`]); the law's structure (law, gravity compensation on or off,
+/// the force loop's mode, saturation on or off) is the same in every lane.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Controller {
+pub struct Controller<T: Real = f64> {
     pub law: ControlLaw,
     /// Diagonal of K_p = diag(K_pP, k_pO I, K_pP, k_pO I) (task space).
-    pub kp: Vec12,
+    pub kp: Vec12<T>,
     /// Diagonal of K_d (joint space, stacked n_1 + n_2).
-    pub kd: ChainVec,
+    pub kd: ChainVec<T>,
     /// Diagonal of Sigma.
-    pub sigma: Vec6,
-    pub force_feedback: Option<ForceFeedback>,
-    pub gravity: GravityCompensation,
-    pub setpoints: EndEffectorSetpoints,
+    pub sigma: Vec6<T>,
+    pub force_feedback: Option<ForceFeedback<T>>,
+    pub gravity: GravityCompensation<T>,
+    pub setpoints: EndEffectorSetpoints<T>,
     pub branch: QuaternionBranch,
     /// Torque limits when saturation is on (stacked).
-    pub saturation: Option<ChainVec>,
+    pub saturation: Option<ChainVec<T>>,
 }
 
-/// The controller's state: quaternion signs, sampled force measurement, noise generator.
+/// The controller's state: quaternion signs, sampled force measurement, noise generator
+/// (one per lane: `rng[k]` is lane k's; one run uses `rng[0]`).
 #[derive(Debug, Clone, PartialEq)]
-pub struct ControllerState {
+pub struct ControllerState<T: Real = f64> {
     /// Sign references of Q_1, Q_2: each evaluation flips Q_i into their hemisphere.
-    pub q_ref: [Quat; 2],
+    pub q_ref: [Quaternion<T>; 2],
     /// Filtered h_int measurement of the previous control period (sampled mode).
-    pub h_int_meas: Vec6,
-    pub rng: Rng,
+    pub h_int_meas: Vec6<T>,
+    pub rng: [Rng; MAX_LANES],
 }
 
 impl ControllerState {
@@ -91,21 +99,54 @@ impl ControllerState {
         Self {
             q_ref,
             h_int_meas: Vec6::zeros(),
-            rng: Rng::new(seed),
+            rng: std::array::from_fn(|_| Rng::new(seed)),
+        }
+    }
+}
+
+impl<T: Real> ControllerState<T> {
+    /// The batch state whose lane `k` is `states[k]` (`states.len() == T::LANES`).
+    pub fn gather(states: &[&ControllerState]) -> Self {
+        Self {
+            q_ref: std::array::from_fn(|i| quat_gather(|k| states[k].q_ref[i])),
+            h_int_meas: T::gather(|k| states[k].h_int_meas),
+            rng: std::array::from_fn(|k| {
+                states
+                    .get(k)
+                    .map_or_else(|| Rng::new(0), |s| s.rng[0].clone())
+            }),
+        }
+    }
+
+    /// Lane `k` as one run's state.
+    pub fn lane(&self, k: usize) -> ControllerState {
+        let rng = self.rng[k].clone();
+        ControllerState {
+            q_ref: self.q_ref.map(|q| quat_lane(&q, k)),
+            h_int_meas: lane_of(&self.h_int_meas, k),
+            rng: std::array::from_fn(|_| rng.clone()),
         }
     }
 
     /// Records a new force measurement (sampled mode): noise, then first-order low-pass.
-    pub fn measure(&mut self, ff: &ForceFeedback, h_int: &Vec6, dt: f64, first: bool) {
+    pub fn measure(&mut self, ff: &ForceFeedback<T>, h_int: &Vec6<T>, dt: f64, first: bool) {
         let mut m = *h_int;
         for k in 0..6 {
-            if ff.noise_std[k] > 0.0 {
-                m[k] += ff.noise_std[k] * self.rng.normal();
-            }
+            // Lane by lane: each lane draws from its own generator, only where its
+            // noise is on.
+            m[k] = T::from_lanes(|l| {
+                let (x, std) = (m[k].lane(l), ff.noise_std[k].lane(l));
+                if std > 0.0 {
+                    x + std * self.rng[l].normal()
+                } else {
+                    x
+                }
+            });
         }
         if first {
             self.h_int_meas = m;
         } else {
+            let dt = T::splat(dt);
             let a = dt / (ff.lowpass_time_constant + dt);
             self.h_int_meas += (m - self.h_int_meas) * a;
         }
@@ -113,43 +154,137 @@ impl ControllerState {
 }
 
 /// The task-space part of the control action at one state.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ControlAction {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlAction<T: Real = f64> {
     /// tau without the force-feedback term [N m, N], stacked.
-    pub tau: ChainVec,
+    pub tau: ChainVec<T>,
     /// e = [e_1; e_2] (21).
-    pub e: Vec12,
+    pub e: Vec12<T>,
     /// Q~_i = Q_id * Q_i^-1 with the tracked signs.
-    pub q_err: [Quat; 2],
+    pub q_err: [Quaternion<T>; 2],
     /// Signed Q_i.
-    pub q: [Quat; 2],
+    pub q: [Quaternion<T>; 2],
 }
 
-impl Controller {
-    /// Signed end-effector quaternions in the hemisphere of the state's references.
-    pub fn signed_quats(&self, data: &ChainData, state: &ControllerState) -> [Quat; 2] {
-        std::array::from_fn(|i| same_hemisphere(data.kin[i].tool.quat(), &state.q_ref[i]))
+impl<T: Real> Default for ControlAction<T> {
+    fn default() -> Self {
+        let zero = Quaternion::from(nalgebra::Vector4::<T>::zeroed());
+        Self {
+            tau: ChainVec::zeroed(),
+            e: Vec12::zeroed(),
+            q_err: [zero; 2],
+            q: [zero; 2],
+        }
+    }
+}
+
+/// Why controllers cannot share a batch: their laws differ in structure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DifferentLaws;
+
+impl<T: Real> Controller<T> {
+    /// The batch controller whose lane `k` is `ctrls[k]` (`ctrls.len() == T::LANES`), if
+    /// their laws have the same structure (law, branch, gravity compensation on or off,
+    /// force loop and its mode, saturation on or off).
+    pub fn gather(ctrls: &[&Controller]) -> Result<Self, DifferentLaws> {
+        let c0 = ctrls.first().ok_or(DifferentLaws)?;
+        let same = ctrls.len() == T::LANES
+            && ctrls.iter().all(|c| {
+                c.law == c0.law
+                    && c.branch == c0.branch
+                    && c.gravity.enabled == c0.gravity.enabled
+                    && c.force_feedback.map(|f| f.mode) == c0.force_feedback.map(|f| f.mode)
+                    && c.saturation.is_some() == c0.saturation.is_some()
+            });
+        if !same {
+            return Err(DifferentLaws);
+        }
+        let force_feedback = c0.force_feedback.map(|f0| {
+            let ff = |k: usize| ctrls[k].force_feedback.unwrap_or(f0);
+            ForceFeedback {
+                kf: T::gather(|k| ff(k).kf),
+                h_int_d: T::gather(|k| ff(k).h_int_d),
+                mode: f0.mode,
+                noise_std: T::gather(|k| ff(k).noise_std),
+                lowpass_time_constant: T::from_lanes(|k| ff(k).lowpass_time_constant),
+                seed: f0.seed,
+            }
+        });
+        Ok(Self {
+            law: c0.law,
+            kp: T::gather(|k| ctrls[k].kp),
+            kd: T::gather(|k| ctrls[k].kd),
+            sigma: T::gather(|k| ctrls[k].sigma),
+            force_feedback,
+            gravity: GravityCompensation {
+                enabled: c0.gravity.enabled,
+                object_mass: T::from_lanes(|k| ctrls[k].gravity.object_mass),
+                link_mass_scale: std::array::from_fn(|i| {
+                    T::gather(|k| ctrls[k].gravity.link_mass_scale[i])
+                }),
+                // The computed g-hat is the true g's bits where a lane's estimate is exact.
+                exact: ctrls.iter().all(|c| c.gravity.exact),
+            },
+            setpoints: EndEffectorSetpoints {
+                p_d: std::array::from_fn(|i| T::gather(|k| ctrls[k].setpoints.p_d[i])),
+                q_d: std::array::from_fn(|i| quat_gather(|k| ctrls[k].setpoints.q_d[i])),
+            },
+            branch: c0.branch,
+            saturation: c0
+                .saturation
+                .map(|s0| T::gather(|k| ctrls[k].saturation.unwrap_or(s0))),
+        })
+    }
+
+    /// Signed end-effector quaternions in the hemisphere of the state's references
+    /// (per lane: the sign is a per-lane decision).
+    pub fn signed_quats(
+        &self,
+        data: &ChainData<T>,
+        state: &ControllerState<T>,
+    ) -> [Quaternion<T>; 2] {
+        std::array::from_fn(|i| {
+            let rot = &data.kin[i].tool.rot;
+            quat_gather(|k| {
+                same_hemisphere(
+                    matrix_to_quat(&lane_of(rot, k)),
+                    &quat_lane(&state.q_ref[i], k),
+                )
+            })
+        })
     }
 
     /// Errors (21) with the tracked quaternion signs.
-    pub fn errors(&self, data: &ChainData, q: &[Quat; 2]) -> (Vec12, [Quat; 2]) {
+    pub fn errors(
+        &self,
+        data: &ChainData<T>,
+        q: &[Quaternion<T>; 2],
+    ) -> (Vec12<T>, [Quaternion<T>; 2]) {
         let sp = &self.setpoints;
-        let (e1, qe1) = ee_error(&sp.p_d[0], &sp.q_d[0], &data.p(0), &q[0]);
-        let (e2, qe2) = ee_error(&sp.p_d[1], &sp.q_d[1], &data.p(1), &q[1]);
-        (stack(&e1, &e2), [qe1, qe2])
+        let q_err: [Quaternion<T>; 2] = std::array::from_fn(|i| {
+            quat_gather(|k| ee_error_quat(&quat_lane(&sp.q_d[i], k), &quat_lane(&q[i], k)))
+        });
+        // The vector part (nalgebra stores a quaternion's coordinates as [i, j, k, w]).
+        let imag = |q: &Quaternion<T>| Vec3::new(q.coords[0], q.coords[1], q.coords[2]);
+        let e = |i: usize| vec6(&(sp.p_d[i] - data.p(i)), &imag(&q_err[i]));
+        (stack(&e(0), &e(1)), q_err)
     }
 
     /// g_e-hat (60) (or g_e of (20) under perfect compensation); zero when disabled.
-    pub fn gravity_estimate(&self, model: &ChainModel, data: &ChainData) -> ChainVec {
+    pub fn gravity_estimate(&self, model: &ChainModel, data: &ChainData<T>) -> ChainVec<T> {
         match self.gravity_parts(model, data) {
             Some((g, w_pinv_g_o)) => g + data.j_t(&w_pinv_g_o),
-            None => ChainVec::zeros(),
+            None => ChainVec::zeroed(),
         }
     }
 
     /// The two parts of g_e-hat = g-hat + J^T W^+ g_o-hat (60): g-hat (joint space) and
     /// W^+ g_o-hat (task space, before J^T); `None` when gravity compensation is off.
-    fn gravity_parts(&self, model: &ChainModel, data: &ChainData) -> Option<(ChainVec, Vec12)> {
+    fn gravity_parts(
+        &self,
+        model: &ChainModel,
+        data: &ChainData<T>,
+    ) -> Option<(ChainVec<T>, Vec12<T>)> {
         if !self.gravity.enabled {
             return None;
         }
@@ -171,15 +306,11 @@ impl Controller {
                 ),
             )
         };
-        let g_o = vec6(&(-self.gravity.object_mass * model.gravity), &Vec3::zeros());
+        let g_o = vec6(
+            &(T::lift(&model.gravity) * (-self.gravity.object_mass)),
+            &Vec3::zeroed(),
+        );
         Some((g, data.grasp.w_pinv(&g_o)))
-    }
-
-    /// The true g_e = g + J^T W^+ g_o.
-    pub fn gravity_true(model: &ChainModel, data: &ChainData) -> ChainVec {
-        let g = model.stack(&data.gravity_torque[0], &data.gravity_torque[1]);
-        let g_o = vec6(&(-model.object.mass * model.gravity), &Vec3::zeros());
-        g + data.j_t(&data.grasp.w_pinv(&g_o))
     }
 
     /// Law (24) (= (20) for Sigma = I) with g_e-hat:
@@ -190,16 +321,16 @@ impl Controller {
     pub fn action_into(
         &self,
         model: &ChainModel,
-        data: &ChainData,
-        qd: &ChainVec,
-        state: &ControllerState,
-        out: &mut ControlAction,
+        data: &ChainData<T>,
+        qd: &ChainVec<T>,
+        state: &ControllerState<T>,
+        out: &mut ControlAction<T>,
     ) {
         out.q = self.signed_quats(data, state);
         (out.e, out.q_err) = self.errors(data, &out.q);
         let e = &out.e;
         out.tau = match self.law {
-            ControlLaw::ZeroTorque => ChainVec::zeros(),
+            ControlLaw::ZeroTorque => ChainVec::zeroed(),
             ControlLaw::TaskSpace => {
                 // One J^T product for both task-space terms:
                 // J^T (filtered K_p e + W^+ g_o-hat) - K_d qd + g-hat.
@@ -213,6 +344,15 @@ impl Controller {
                 }
             }
         };
+    }
+}
+
+impl Controller {
+    /// The true g_e = g + J^T W^+ g_o.
+    pub fn gravity_true(model: &ChainModel, data: &ChainData) -> ChainVec {
+        let g = model.stack(&data.gravity_torque[0], &data.gravity_torque[1]);
+        let g_o = vec6(&(-model.object.mass * model.gravity), &Vec3::zeros());
+        g + data.j_t(&data.grasp.w_pinv(&g_o))
     }
 
     /// V_P + V_O of (45)-(46) with the tracked signs.

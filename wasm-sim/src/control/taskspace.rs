@@ -65,12 +65,13 @@ pub fn cooperative(
 }
 
 /// Desired end-effector poses.
+/// (Over the scalar `T`: one run's, or one per lane of a batch.)
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EndEffectorSetpoints {
+pub struct EndEffectorSetpoints<T: Real = f64> {
     /// p_1d, p_2d (14)-(15) [m].
-    pub p_d: [Vec3; 2],
+    pub p_d: [Vec3<T>; 2],
     /// Q_1d, Q_2d (18)-(19).
-    pub q_d: [Quat; 2],
+    pub q_d: [nalgebra::Quaternion<T>; 2],
 }
 
 /// Cooperative set-points as given by the user.
@@ -119,8 +120,14 @@ impl CooperativeSetpoints {
 /// (the controller's tracked sign) decides the sign of `Q~_i`.
 #[inline]
 pub fn ee_error(p_d: &Vec3, q_d: &Quat, p: &Vec3, q: &Quat) -> (Vec6, Quat) {
-    let q_err = q_d * q.conjugate();
+    let q_err = ee_error_quat(q_d, q);
     (vec6(&(p_d - p), &q_err.imag()), q_err)
+}
+
+/// The orientation part of (21): `Q~_i = Q_id * Q_i^-1`.
+#[inline]
+pub fn ee_error_quat(q_d: &Quat, q: &Quat) -> Quat {
+    q_d * q.conjugate()
 }
 
 /// Absolute orientation error angle: angle of `Q_ad * Q_a^-1`, in [0, pi].

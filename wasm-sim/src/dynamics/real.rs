@@ -16,7 +16,7 @@
 //! Model parameters (masses, inertias, link geometry, gravity) stay `f64`, shared by the
 //! lanes; [`Real::splat`] and [`Real::lift`] broadcast them where they meet state.
 
-use nalgebra::{ArrayStorage, Matrix3, SMatrix, Scalar};
+use nalgebra::{ArrayStorage, Matrix3, Quaternion, SMatrix, Scalar};
 use num_traits::{One, Zero};
 use std::cmp::Ordering;
 use std::fmt::Debug;
@@ -60,6 +60,14 @@ pub trait Real:
     fn sin_cos(self) -> (Self, Self);
     /// Bit `k` set where lane `k` is not greater than `other`'s (NaN included).
     fn not_above(self, other: Self) -> u32;
+    /// Bit `k` set where lane `k` is greater than `other`'s.
+    fn above(self, other: Self) -> u32;
+    /// Bit `k` set where lane `k` is finite.
+    fn finite(self) -> u32;
+    /// Lane `k` from `a` where bit `k` of `mask` is set, else from `b`.
+    fn select(mask: u32, a: Self, b: Self) -> Self;
+    /// `f64::clamp` per lane.
+    fn clamp(self, lo: Self, hi: Self) -> Self;
 
     /// A model matrix (or vector) broadcast to every lane.
     fn lift<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<Self, R, C>;
@@ -67,6 +75,29 @@ pub trait Real:
     fn gather<const R: usize, const C: usize>(
         f: impl FnMut(usize) -> SMatrix<f64, R, C>,
     ) -> SMatrix<Self, R, C>;
+}
+
+/// Lane `k` of a quaternion of lanes.
+#[inline(always)]
+pub fn quat_lane<T: Real>(q: &Quaternion<T>, k: usize) -> Quaternion<f64> {
+    Quaternion::from(lane_of(&q.coords, k))
+}
+
+/// The quaternion whose lane `k` is `f(k)` (quaternion algebra runs per lane in `f64`:
+/// its sign choices are per-lane decisions).
+#[inline(always)]
+pub fn quat_gather<T: Real>(mut f: impl FnMut(usize) -> Quaternion<f64>) -> Quaternion<T> {
+    Quaternion::from(T::gather(|k| f(k).coords))
+}
+
+/// Every lane's bit (`T::LANES` ones).
+#[inline(always)]
+pub fn all_lanes<T: Real>() -> u32 {
+    if T::LANES >= 32 {
+        u32::MAX
+    } else {
+        (1u32 << T::LANES) - 1
+    }
 }
 
 /// Lane `k` of a matrix of lanes.
@@ -140,6 +171,22 @@ impl Real for f64 {
     #[inline(always)]
     fn not_above(self, other: Self) -> u32 {
         u32::from(self.partial_cmp(&other) != Some(Ordering::Greater))
+    }
+    #[inline(always)]
+    fn above(self, other: Self) -> u32 {
+        u32::from(self > other)
+    }
+    #[inline(always)]
+    fn finite(self) -> u32 {
+        u32::from(self.is_finite())
+    }
+    #[inline(always)]
+    fn select(mask: u32, a: Self, b: Self) -> Self {
+        if mask & 1 != 0 { a } else { b }
+    }
+    #[inline(always)]
+    fn clamp(self, lo: Self, hi: Self) -> Self {
+        f64::clamp(self, lo, hi)
     }
     #[inline(always)]
     fn lift<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<Self, R, C> {
@@ -285,6 +332,32 @@ impl<const L: usize> Real for Lanes<L> {
             mask |= u32::from(self.0[k].partial_cmp(&other.0[k]) != Some(Ordering::Greater)) << k;
         }
         mask
+    }
+    #[inline(always)]
+    fn above(self, other: Self) -> u32 {
+        let mut mask = 0;
+        for k in 0..L {
+            mask |= u32::from(self.0[k] > other.0[k]) << k;
+        }
+        mask
+    }
+    #[inline(always)]
+    fn finite(self) -> u32 {
+        let mut mask = 0;
+        for k in 0..L {
+            mask |= u32::from(self.0[k].is_finite()) << k;
+        }
+        mask
+    }
+    #[inline(always)]
+    fn select(mask: u32, a: Self, b: Self) -> Self {
+        Lanes(std::array::from_fn(|k| {
+            if mask & (1 << k) != 0 { a.0[k] } else { b.0[k] }
+        }))
+    }
+    #[inline(always)]
+    fn clamp(self, lo: Self, hi: Self) -> Self {
+        Lanes(std::array::from_fn(|k| self.0[k].clamp(lo.0[k], hi.0[k])))
     }
     #[inline(always)]
     fn lift<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<Self, R, C> {

@@ -16,7 +16,10 @@
 //! nalgebra forms them), so that a 6-joint arm gives the same bits as the 6x6 code it
 //! replaced (see `tests/tests/dh_regression.rs`).
 
-pub use crate::dynamics::real::{Lanes, MAX_LANES, Real, Zeroed, diagonal3, identity3, lane_of};
+pub use crate::dynamics::real::{
+    Lanes, MAX_LANES, Real, Zeroed, all_lanes, diagonal3, identity3, lane_of, quat_gather,
+    quat_lane,
+};
 use nalgebra::{Matrix3, Quaternion, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 pub type Vec3<T = f64> = Vector3<T>;
@@ -341,7 +344,7 @@ pub fn rotate_symmetric<T: Real>(r: &Mat3<T>, i: &Mat3<T>) -> Mat3<T> {
 
 /// `a . b` over the first `n` entries (nalgebra's summation order).
 #[inline]
-pub fn dot_n<const C: usize>(a: &SVector<f64, C>, b: &SVector<f64, C>, n: usize) -> f64 {
+pub fn dot_n<T: Real, const C: usize>(a: &SVector<T, C>, b: &SVector<T, C>, n: usize) -> T {
     a.rows(0, n).dot(&b.rows(0, n))
 }
 

@@ -11,48 +11,92 @@ use nalgebra::Vector3;
 use std::fmt;
 
 /// Integrated state: joint positions and velocities, plus the energy integrals
-/// `[int qd^T tau, int qd^T K_d qd, int qd^T F qd]` [J].
+/// `[int qd^T tau, int qd^T K_d qd, int qd^T F qd]` [J]; over the scalar `T` (one run,
+/// or one per lane).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct State {
+pub struct State<T = f64> {
     /// Joint positions, stacked `[q_1; q_2]` [rad, m].
-    pub q: ChainVec,
+    pub q: ChainVec<T>,
     /// Joint velocities, stacked.
-    pub qd: ChainVec,
-    pub energy: Vector3<f64>,
+    pub qd: ChainVec<T>,
+    pub energy: Vector3<T>,
 }
 
 /// Time derivative of [`State`].
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Derivative {
-    pub qd: ChainVec,
-    pub qdd: ChainVec,
-    pub power: Vector3<f64>,
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Derivative<T = f64> {
+    pub qd: ChainVec<T>,
+    pub qdd: ChainVec<T>,
+    pub power: Vector3<T>,
 }
 
-impl State {
+impl<T: Real> Default for Derivative<T> {
+    fn default() -> Self {
+        Self {
+            qd: ChainVec::zeroed(),
+            qdd: ChainVec::zeroed(),
+            power: Vector3::zeroed(),
+        }
+    }
+}
+
+impl<T: Real> State<T> {
     /// `self + h * d`.
     #[inline]
-    pub fn advanced(&self, d: &Derivative, h: f64) -> State {
+    pub fn advanced(&self, d: &Derivative<T>, h: f64) -> State<T> {
+        let h = T::splat(h);
         State {
             q: self.q + d.qd * h,
             qd: self.qd + d.qdd * h,
             energy: self.energy + d.power * h,
         }
     }
+
+    /// The batch state whose lane `k` is `states[k]`.
+    pub fn gather(states: &[&State]) -> Self {
+        State {
+            q: T::gather(|k| states[k].q),
+            qd: T::gather(|k| states[k].qd),
+            energy: T::gather(|k| states[k].energy),
+        }
+    }
+
+    /// Lane `k`.
+    pub fn lane(&self, k: usize) -> State {
+        State {
+            q: lane_of(&self.q, k),
+            qd: lane_of(&self.qd, k),
+            energy: lane_of(&self.energy, k),
+        }
+    }
 }
 
 /// Everything one evaluation produces.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Evaluation {
-    pub accel: ChainAccel,
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evaluation<T: Real = f64> {
+    pub accel: ChainAccel<T>,
     /// Applied joint torques [N m, N], stacked.
-    pub tau: ChainVec,
-    pub action: ControlAction,
+    pub tau: ChainVec<T>,
+    pub action: ControlAction<T>,
     /// Internal wrench V^+ h [N, N m].
-    pub h_int: Vec6,
-    /// True when at least one torque was clamped.
-    pub saturated: bool,
-    pub derivative: Derivative,
+    pub h_int: Vec6<T>,
+    /// The lanes in which at least one torque was clamped (bit k: lane k; bit 0 for one
+    /// run).
+    pub saturated: u32,
+    pub derivative: Derivative<T>,
+}
+
+impl<T: Real> Default for Evaluation<T> {
+    fn default() -> Self {
+        Self {
+            accel: ChainAccel::default(),
+            tau: ChainVec::zeroed(),
+            action: ControlAction::default(),
+            h_int: Vec6::zeroed(),
+            saturated: 0,
+            derivative: Derivative::default(),
+        }
+    }
 }
 
 /// A run-time failure of the simulation (as opposed to bad input).
@@ -131,9 +175,38 @@ pub fn evaluate_into(
     data: &mut ChainData,
     out: &mut Evaluation,
 ) -> Result<(), SimError> {
+    let mut first = None;
+    evaluate_lanes_into(model, ctrl, cstate, x, t, data, out, &mut |_, e| {
+        first.get_or_insert(e);
+    });
+    first.map_or(Ok(()), Err)
+}
+
+/// [`evaluate_into`] over the scalar `T`: one run, or one run per lane, each lane with
+/// the bits of its own run. A lane that fails (a singular chain, non-finite results) is
+/// reported through `fail(lane, error)` (in the order the scalar run meets them: its
+/// first report is its run's error) and the other lanes go on unaffected. `t` is each
+/// lane's time, for the messages.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_lanes_into<T: Real>(
+    model: &ChainModel,
+    ctrl: &Controller<T>,
+    cstate: &ControllerState<T>,
+    x: &State<T>,
+    t: T,
+    data: &mut ChainData<T>,
+    out: &mut Evaluation<T>,
+    fail: &mut impl FnMut(usize, SimError),
+) {
     update_positions(model, &x.q, data);
     update_dynamics(model, &x.qd, data);
-    update_kkt(model, &x.qd, data).map_err(|e| SimError::singular(model, e, t))?;
+    if update_kkt(model, &x.qd, data).is_err() {
+        report_faults(data.kkt.faults(), fail, |k| {
+            data.kkt
+                .fault(k)
+                .map(|cause| SimError::singular(model, cause, t.lane(k)))
+        });
+    }
     ctrl.action_into(model, data, &x.qd, cstate, &mut out.action);
     out.tau = out.action.tau;
     data.kkt.solve_into(data, &out.tau, &mut out.accel);
@@ -145,7 +218,7 @@ pub fn evaluate_into(
                 // so the loop h_int = h_int0 + h_int,c(h_int) has the exact solution
                 // h_int = h_int,d + (I + K_f)^-1 h_int0; then h_int,c follows from (56).
                 let h_int0 = data.grasp.v_pinv(&out.accel.h);
-                let h_int = ff.h_int_d + h_int0.component_div(&ff.kf.add_scalar(1.0));
+                let h_int = ff.h_int_d + h_int0.component_div(&ff.kf.add_scalar(T::one()));
                 ff.h_int_d + ff.kf.component_mul(&(ff.h_int_d - h_int))
             }
             ForceFeedbackMode::Sampled => {
@@ -155,22 +228,25 @@ pub fn evaluate_into(
         out.tau += data.j_t(&data.grasp.v(&h_c));
         data.kkt.solve_into(data, &out.tau, &mut out.accel);
     }
-    out.saturated = false;
+    out.saturated = 0;
     if let Some(limit) = &ctrl.saturation {
         let tau = &mut out.tau;
         for k in 0..model.dofs() {
-            if tau[k].abs() > limit[k] {
-                tau[k] = tau[k].clamp(-limit[k], limit[k]);
-                out.saturated = true;
+            // Masked per lane: a lane within its limits keeps its torque (and, solved
+            // again from the same torque, its bits).
+            let over = tau[k].abs().above(limit[k]);
+            if over != 0 {
+                tau[k] = T::select(over, tau[k].clamp(-limit[k], limit[k]), tau[k]);
+                out.saturated |= over;
             }
         }
-        if out.saturated {
+        if out.saturated != 0 {
             data.kkt.solve_into(data, &out.tau, &mut out.accel);
         }
     }
     let (tau, accel) = (&out.tau, &out.accel);
     out.h_int = data.grasp.v_pinv(&accel.h);
-    let friction = model.friction();
+    let friction = T::lift(&model.friction());
     let qd = &x.qd;
     let nt = model.dofs();
     out.derivative.power = Vector3::new(
@@ -178,53 +254,77 @@ pub fn evaluate_into(
         dot_n(qd, &ctrl.kd.component_mul(qd), nt),
         dot_n(qd, &friction.component_mul(qd), nt),
     );
-    if !accel.qdd.iter().all(|v| v.is_finite()) || !accel.h.iter().all(|v| v.is_finite()) {
-        let what = if !tau.iter().all(|v| v.is_finite()) {
-            "the control torques are not finite"
-        } else if !accel.h.iter().all(|v| v.is_finite()) {
-            "the contact wrenches are not finite"
-        } else {
-            "the joint accelerations are not finite"
-        };
-        return Err(SimError::Diverged {
-            t,
-            what: what.into(),
+    let finite = |v: &[T]| v.iter().fold(all_lanes::<T>(), |m, x| m & x.finite());
+    let bad = all_lanes::<T>() & !(finite(accel.qdd.as_slice()) & finite(accel.h.as_slice()));
+    if bad != 0 {
+        let (tau_ok, h_ok) = (finite(tau.as_slice()), finite(accel.h.as_slice()));
+        report_faults(bad, fail, |k| {
+            let what = if tau_ok & (1 << k) == 0 {
+                "the control torques are not finite"
+            } else if h_ok & (1 << k) == 0 {
+                "the contact wrenches are not finite"
+            } else {
+                "the joint accelerations are not finite"
+            };
+            Some(SimError::Diverged {
+                t: t.lane(k),
+                what: what.into(),
+            })
         });
     }
     out.derivative.qd = *qd;
     out.derivative.qdd = accel.qdd;
-    Ok(())
+}
+
+/// `fail(k, error(k))` for each lane `k` in `lanes`.
+#[cold]
+fn report_faults(
+    lanes: u32,
+    fail: &mut impl FnMut(usize, SimError),
+    error: impl Fn(usize) -> Option<SimError>,
+) {
+    for k in 0..MAX_LANES {
+        if lanes & (1 << k) != 0
+            && let Some(e) = error(k)
+        {
+            fail(k, e);
+        }
+    }
 }
 
 /// One step of a fixed-step integrator from `x` with `k1 = f(x)` already evaluated.
-pub fn integrate_step(
+pub fn integrate_step<T: Real, E>(
     integrator: coopsim_api::Integrator,
-    x: &State,
-    k1: &Derivative,
+    x: &State<T>,
+    k1: &Derivative<T>,
     dt: f64,
-    mut f: impl FnMut(&State) -> Result<Derivative, SimError>,
-) -> Result<State, SimError> {
+    mut f: impl FnMut(&State<T>) -> Result<Derivative<T>, E>,
+) -> Result<State<T>, E> {
     use coopsim_api::Integrator::*;
+    let two = T::splat(2.0);
     Ok(match integrator {
         Rk4 => {
             let k2 = f(&x.advanced(k1, dt / 2.0))?;
             let k3 = f(&x.advanced(&k2, dt / 2.0))?;
             let k4 = f(&x.advanced(&k3, dt))?;
+            let w = T::splat(dt / 6.0);
             State {
-                q: x.q + (k1.qd + (k2.qd + k3.qd) * 2.0 + k4.qd) * (dt / 6.0),
-                qd: x.qd + (k1.qdd + (k2.qdd + k3.qdd) * 2.0 + k4.qdd) * (dt / 6.0),
-                energy: x.energy + (k1.power + (k2.power + k3.power) * 2.0 + k4.power) * (dt / 6.0),
+                q: x.q + (k1.qd + (k2.qd + k3.qd) * two + k4.qd) * w,
+                qd: x.qd + (k1.qdd + (k2.qdd + k3.qdd) * two + k4.qdd) * w,
+                energy: x.energy + (k1.power + (k2.power + k3.power) * two + k4.power) * w,
             }
         }
         Heun => {
             let k2 = f(&x.advanced(k1, dt))?;
+            let w = T::splat(dt / 2.0);
             State {
-                q: x.q + (k1.qd + k2.qd) * (dt / 2.0),
-                qd: x.qd + (k1.qdd + k2.qdd) * (dt / 2.0),
-                energy: x.energy + (k1.power + k2.power) * (dt / 2.0),
+                q: x.q + (k1.qd + k2.qd) * w,
+                qd: x.qd + (k1.qdd + k2.qdd) * w,
+                energy: x.energy + (k1.power + k2.power) * w,
             }
         }
         SemiImplicitEuler => {
+            let dt = T::splat(dt);
             let qd = x.qd + k1.qdd * dt;
             State {
                 q: x.q + qd * dt,
@@ -233,4 +333,30 @@ pub fn integrate_step(
             }
         }
     })
+}
+
+/// One integrator step of a batch (one run per lane) from `x`, whose evaluation `eval`
+/// is the step's `k1`: the lanes' counterpart of [`crate::Simulation::step`] (without the
+/// projection, which batches do not use). Failures are reported per lane through
+/// `fail`, as in [`evaluate_lanes_into`]; `t` is each lane's time.
+#[allow(clippy::too_many_arguments)]
+pub fn step_lanes<T: Real>(
+    model: &ChainModel,
+    ctrl: &Controller<T>,
+    integrator: coopsim_api::Integrator,
+    dt: f64,
+    x: &State<T>,
+    eval: &Evaluation<T>,
+    cstate: &ControllerState<T>,
+    t: T,
+    data: &mut ChainData<T>,
+    stage: &mut Evaluation<T>,
+    fail: &mut impl FnMut(usize, SimError),
+) -> State<T> {
+    let next = integrate_step(integrator, x, &eval.derivative, dt, |xs| {
+        evaluate_lanes_into(model, ctrl, cstate, xs, t, data, stage, fail);
+        Ok::<_, std::convert::Infallible>(stage.derivative)
+    });
+    let Ok(next) = next;
+    next
 }

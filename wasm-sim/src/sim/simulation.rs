@@ -160,7 +160,7 @@ impl Simulation {
                 max_tau[k] = max_tau[k].max(eval.tau[k].abs());
             }
             limits.check(&self.model, &x.q, t);
-            if eval.saturated {
+            if eval.saturated != 0 {
                 saturated_steps += 1;
             }
             let last = n == self.steps;
