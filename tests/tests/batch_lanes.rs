@@ -369,3 +369,107 @@ mod trajectories {
         assert!(Controller::<Lanes<2>>::gather(&[&a.controller]).is_err());
     }
 }
+
+/// Whole runs through the batch runner (`sim::batch::run_lanes`): every run's result
+/// (series, summary, warnings; all but the wall time) or error equals its own
+/// `Simulation::run`, with runs of different durations refilling lanes, a diverging
+/// run, a cancelled run, and runs of another model in between (their own batch).
+mod runner {
+    use super::*;
+    use coopsim_api::SimResult;
+    use coopsim_sim::sim::batch::{batchable, run_lanes};
+    use coopsim_sim::sim::closed_loop::SimError;
+
+    fn without_wall_time(r: &Result<SimResult, SimError>) -> String {
+        match r {
+            Ok(r) => {
+                let mut r = r.clone();
+                r.summary.wall_time_s = 0.0;
+                serde_json::to_string(&r).unwrap()
+            }
+            Err(e) => format!("error: {e:?}"),
+        }
+    }
+
+    fn short(name: &str, duration: f64) -> coopsim_api::Scenario {
+        let mut s = preset(name);
+        s.sim.duration = duration;
+        s
+    }
+
+    fn runs() -> Vec<Simulation> {
+        let mut seed = 21;
+        let mut out = Vec::new();
+        for (k, name) in [
+            "inconsistent_pd",
+            "inconsistent_pd",
+            "inconsistent_pd",
+            "inconsistent_pd",
+            "inconsistent_pd",
+            "inconsistent_pd",
+            "panda_pair",
+            "inconsistent_pd",
+            "inconsistent_pd",
+            "inconsistent_pd",
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let duration = 0.1 + 0.05 * (k % 4) as f64;
+            let mut sim = Simulation::new(&short(name, duration)).unwrap();
+            sim.controller.kp *= 1.0 + 0.3 * noise(&mut seed);
+            for j in 0..sim.model.dofs() {
+                sim.x0.q[j] += 0.02 * noise(&mut seed);
+            }
+            if k == 4 {
+                // Diverges: a stiffness far beyond what the time step can integrate.
+                sim.controller.kp *= 1e7;
+            }
+            out.push(sim);
+        }
+        out
+    }
+
+    fn check<const L: usize>() {
+        let sims = runs();
+        assert!(batchable(&sims[0], &sims[1]));
+        assert!(!batchable(&sims[0], &sims[6]));
+        // Run 2 is cancelled at its first progress call after 0.05 s.
+        let cancel = |index: usize, t: f64| !(index == 2 && t > 0.05);
+        let expected: Vec<String> = sims
+            .iter()
+            .enumerate()
+            .map(|(i, s)| without_wall_time(&s.run(&mut |t, _d| cancel(i, t))))
+            .collect();
+        assert!(
+            expected[4].starts_with("error: Diverged"),
+            "{}",
+            expected[4]
+        );
+        assert!(
+            expected[2].starts_with("error: Cancelled"),
+            "{}",
+            expected[2]
+        );
+        let mut got: Vec<Option<String>> = vec![None; sims.len()];
+        run_lanes::<L>(
+            sims.into_iter().enumerate(),
+            &mut |i, t, _d| cancel(i, t),
+            &mut |i, r| {
+                assert!(got[i].is_none(), "run {i} ended twice");
+                got[i] = Some(without_wall_time(&r));
+            },
+        );
+        for (i, (g, e)) in got.iter().zip(&expected).enumerate() {
+            assert_eq!(g.as_deref(), Some(e.as_str()), "run {i} with {L} lanes");
+        }
+    }
+
+    #[test]
+    fn every_run_equals_its_single_run() {
+        check::<4>();
+        check::<2>();
+        check::<8>();
+        check::<1>();
+    }
+}

@@ -178,6 +178,18 @@ impl<T: Real> Default for ControlAction<T> {
     }
 }
 
+impl<T: Real> ControlAction<T> {
+    /// Lane `k`.
+    pub fn lane(&self, k: usize) -> ControlAction {
+        ControlAction {
+            tau: lane_of(&self.tau, k),
+            e: lane_of(&self.e, k),
+            q_err: self.q_err.map(|q| quat_lane(&q, k)),
+            q: self.q.map(|q| quat_lane(&q, k)),
+        }
+    }
+}
+
 /// Why controllers cannot share a batch: their laws differ in structure.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct DifferentLaws;

@@ -99,6 +99,28 @@ impl<T: Real> Default for Evaluation<T> {
     }
 }
 
+impl<T: Real> Evaluation<T> {
+    /// Lane `k` as one run's evaluation.
+    pub fn lane(&self, k: usize) -> Evaluation {
+        Evaluation {
+            accel: ChainAccel {
+                qdd: lane_of(&self.accel.qdd, k),
+                vo_dot: lane_of(&self.accel.vo_dot, k),
+                h: lane_of(&self.accel.h, k),
+            },
+            tau: lane_of(&self.tau, k),
+            action: self.action.lane(k),
+            h_int: lane_of(&self.h_int, k),
+            saturated: (self.saturated >> k) & 1,
+            derivative: Derivative {
+                qd: lane_of(&self.derivative.qd, k),
+                qdd: lane_of(&self.derivative.qdd, k),
+                power: lane_of(&self.derivative.power, k),
+            },
+        }
+    }
+}
+
 /// A run-time failure of the simulation (as opposed to bad input).
 #[derive(Debug, Clone, PartialEq)]
 pub enum SimError {

@@ -2,6 +2,7 @@
 //! ([`closed_loop`]), the run with its recording ([`simulation`]), presets ([`presets`]),
 //! job requests and sweeps ([`sweep`]), and the deterministic noise source ([`rng`]).
 
+pub mod batch;
 pub mod clock;
 pub mod closed_loop;
 pub mod presets;

@@ -14,8 +14,8 @@ use coopsim_api::{
 };
 
 /// Steps between observer calls: about 0.4 ms of computation, so that a cancellation
-/// takes effect well within 100 ms.
-const OBSERVE_EVERY: u64 = 32;
+/// takes effect well within 100 ms (also for each run of a batch).
+pub(crate) const OBSERVE_EVERY: u64 = 32;
 
 /// Receives progress; returning `false` cancels the run.
 pub trait Observer {
@@ -118,123 +118,42 @@ impl Simulation {
         Ok(eval)
     }
 
-    /// Runs the whole scenario.
-    pub fn run(&self, observer: &mut dyn Observer) -> Result<SimResult, SimError> {
-        let clock = crate::sim::clock::Clock::start();
-        let mut data = ChainData::default();
-        let mut cstate = self.initial_controller_state(&mut data);
-        let mut x = self.x0;
-        let sampled = self
-            .controller
-            .force_feedback
-            .filter(|f| f.mode == ForceFeedbackMode::Sampled);
-        if let Some(ff) = &sampled {
-            // The sensor reads once before the loop closes (no feedback term yet).
-            let mut probe = self.clone();
-            probe.controller.force_feedback = None;
-            let e0 = evaluate(&probe.model, &probe.controller, &cstate, &x, 0.0, &mut data)?;
+    /// The controller state a run starts from: quaternion signs from the branch, and in
+    /// the sampled force loop the sensor's first reading, taken once before the loop
+    /// closes (no feedback term yet).
+    pub fn start_state(&self, data: &mut ChainData) -> Result<ControllerState, SimError> {
+        let mut cstate = self.initial_controller_state(data);
+        if let Some(ff) = &self.sampled_force_feedback() {
+            let mut probe = self.controller.clone();
+            probe.force_feedback = None;
+            let e0 = evaluate(&self.model, &probe, &cstate, &self.x0, 0.0, data)?;
             cstate.measure(ff, &e0.h_int, self.dt, true);
         }
+        Ok(cstate)
+    }
+
+    /// The force loop when it is sampled (it measures once per step).
+    pub fn sampled_force_feedback(&self) -> Option<ForceFeedback> {
+        self.controller
+            .force_feedback
+            .filter(|f| f.mode == ForceFeedbackMode::Sampled)
+    }
+
+    /// Runs the whole scenario.
+    pub fn run(&self, observer: &mut dyn Observer) -> Result<SimResult, SimError> {
+        let mut recorder = Recorder::new(self);
+        let mut data = ChainData::default();
+        let mut cstate = self.start_state(&mut data)?;
+        let mut x = self.x0;
+        let sampled = self.sampled_force_feedback();
         let duration = self.duration();
-        let mut series = Vec::with_capacity((self.steps / self.record_every + 2) as usize);
-        let mut max_drift = Drift::default();
-        let nt = self.model.dofs();
-        let mut max_tau: ChainVec = ChainVec::zeros();
-        let mut limits = JointLimitWatch::new(&self.model);
-        let mut saturated_steps = 0u64;
-        let mut max_v_increase = 0.0f64;
-        let mut last_v: Option<f64> = None;
-        let mut energy0 = None;
-        let mut lyap0 = 0.0;
         let mut n = 0u64;
         loop {
             let t = n as f64 * self.dt;
             let eval = self.evaluate_at(&x, &mut cstate, t, &mut data)?;
-            let drift = Drift {
-                position: lin(&data.drift).norm(),
-                orientation: ang(&data.drift).norm(),
-            };
-            max_drift.position = max_drift.position.max(drift.position);
-            max_drift.orientation = max_drift.orientation.max(drift.orientation);
-            for k in 0..nt {
-                max_tau[k] = max_tau[k].max(eval.tau[k].abs());
-            }
-            limits.check(&self.model, &x.q, t);
-            if eval.saturated != 0 {
-                saturated_steps += 1;
-            }
-            let last = n == self.steps;
-            if n.is_multiple_of(self.record_every) || last {
-                let sample = self.sample(t, &x, &eval, &data, drift)?;
-                if let Some(prev) = last_v {
-                    max_v_increase = max_v_increase.max(sample.lyapunov - prev);
-                } else {
-                    lyap0 = sample.lyapunov;
-                    energy0 = Some(self.total_energy(&x, &data));
-                }
-                last_v = Some(sample.lyapunov);
-                series.push(sample);
-            }
-            if last {
-                let final_state = self.final_state(t, &x, &eval, &data)?;
-                let energy = EnergyReport {
-                    initial_total: energy0.unwrap_or(0.0),
-                    final_total: self.total_energy(&x, &data),
-                    actuator_work: x.energy[0],
-                    damping_dissipated: x.energy[1],
-                    friction_dissipated: x.energy[2],
-                    lyapunov_initial: lyap0,
-                };
-                let mut warnings = self.warnings.clone();
-                warnings.extend(limits.warnings(&self.model));
-                if saturated_steps > 0 {
-                    warnings.push(format!(
-                        "joint torques were saturated at the torque limits during {saturated_steps} steps ({:.3} s)",
-                        saturated_steps as f64 * self.dt
-                    ));
-                } else if self.controller.saturation.is_none() {
-                    let over: Vec<String> = (0..nt)
-                        .filter_map(|k| {
-                            let (i, j) = self.joint_of(k);
-                            let lim = self.model.arms[i].torque_limits?[j];
-                            (max_tau[k] > lim).then(|| {
-                                format!(
-                                    "arm {} joint {}: {:.2} > {:.1}",
-                                    i + 1,
-                                    j + 1,
-                                    max_tau[k],
-                                    lim
-                                )
-                            })
-                        })
-                        .collect();
-                    if !over.is_empty() {
-                        warnings.push(format!(
-                            "max |tau| exceeds the reference torque limits [N m] ({}); set controller.torque_saturation to clamp",
-                            over.join("; ")
-                        ));
-                    }
-                }
+            if let Some(result) = recorder.record(self, n, &x, &eval, &data.drift, &|| data)? {
                 observer.progress(duration, duration);
-                return Ok(SimResult {
-                    format: RESULT_FORMAT.to_string(),
-                    name: self.name.clone(),
-                    description: self.description.clone(),
-                    arms: self.arms.to_vec(),
-                    summary: Summary {
-                        final_state,
-                        prediction: self.prediction.clone().and_then(|p| p.ok()),
-                        max_lyapunov_increase: max_v_increase,
-                        max_constraint_drift: max_drift,
-                        max_abs_torque: max_tau.as_slice()[..nt].to_vec(),
-                        wall_time_s: clock.elapsed_s(),
-                        steps: self.steps,
-                        energy,
-                        saturated_steps,
-                    },
-                    series,
-                    warnings,
-                });
+                return Ok(result);
             }
             if n.is_multiple_of(OBSERVE_EVERY) && !observer.progress(t, duration) {
                 return Err(SimError::Cancelled { t });
@@ -243,17 +162,7 @@ impl Simulation {
             if let Some(ff) = &sampled {
                 cstate.measure(ff, &eval.h_int, self.dt, false);
             }
-            if !next.q.iter().chain(next.qd.iter()).all(|v| v.is_finite()) {
-                let what = if next.q.iter().all(|v| v.is_finite()) {
-                    "the joint velocities became non-finite in the next step"
-                } else {
-                    "the joint positions became non-finite in the next step"
-                };
-                return Err(SimError::Diverged {
-                    t,
-                    what: what.into(),
-                });
-            }
+            check_finite(&next, t)?;
             x = next;
             n += 1;
         }
@@ -355,6 +264,160 @@ impl Simulation {
             lyapunov: self.lyapunov(x, eval, data),
             tau: self.wire(&eval.tau),
         })
+    }
+}
+
+/// The error for a next state that is not finite (its time `t` is the last finite one).
+pub(crate) fn check_finite(next: &State, t: f64) -> Result<(), SimError> {
+    if next.q.iter().chain(next.qd.iter()).all(|v| v.is_finite()) {
+        return Ok(());
+    }
+    let what = if next.q.iter().all(|v| v.is_finite()) {
+        "the joint velocities became non-finite in the next step"
+    } else {
+        "the joint positions became non-finite in the next step"
+    };
+    Err(SimError::Diverged {
+        t,
+        what: what.into(),
+    })
+}
+
+/// What a run records as it goes: the series, the maxima, the warnings' inputs and, at
+/// its last step, the [`SimResult`]. One recorder per run, for single runs and for each
+/// run of a batch alike.
+pub(crate) struct Recorder {
+    clock: crate::sim::clock::Clock,
+    series: Vec<Sample>,
+    max_drift: Drift,
+    max_tau: ChainVec,
+    limits: JointLimitWatch,
+    saturated_steps: u64,
+    max_v_increase: f64,
+    last_v: Option<f64>,
+    energy0: Option<f64>,
+    lyap0: f64,
+}
+
+impl Recorder {
+    pub(crate) fn new(sim: &Simulation) -> Self {
+        Self {
+            clock: crate::sim::clock::Clock::start(),
+            series: Vec::with_capacity((sim.steps / sim.record_every + 2) as usize),
+            max_drift: Drift::default(),
+            max_tau: ChainVec::zeros(),
+            limits: JointLimitWatch::new(&sim.model),
+            saturated_steps: 0,
+            max_v_increase: 0.0,
+            last_v: None,
+            energy0: None,
+            lyap0: 0.0,
+        }
+    }
+
+    /// Step `n`'s bookkeeping at state `x` with its evaluation (`drift`: the drift of
+    /// `data`, which is asked for only at the samples); the result at the last step.
+    pub(crate) fn record(
+        &mut self,
+        sim: &Simulation,
+        n: u64,
+        x: &State,
+        eval: &Evaluation,
+        drift: &Vec6,
+        data: &dyn Fn() -> ChainData,
+    ) -> Result<Option<SimResult>, SimError> {
+        let t = n as f64 * sim.dt;
+        let nt = sim.model.dofs();
+        let drift = Drift {
+            position: lin(drift).norm(),
+            orientation: ang(drift).norm(),
+        };
+        self.max_drift.position = self.max_drift.position.max(drift.position);
+        self.max_drift.orientation = self.max_drift.orientation.max(drift.orientation);
+        for k in 0..nt {
+            self.max_tau[k] = self.max_tau[k].max(eval.tau[k].abs());
+        }
+        self.limits.check(&sim.model, &x.q, t);
+        if eval.saturated != 0 {
+            self.saturated_steps += 1;
+        }
+        let last = n == sim.steps;
+        if !(n.is_multiple_of(sim.record_every) || last) {
+            return Ok(None);
+        }
+        let data = data();
+        let sample = sim.sample(t, x, eval, &data, drift)?;
+        if let Some(prev) = self.last_v {
+            self.max_v_increase = self.max_v_increase.max(sample.lyapunov - prev);
+        } else {
+            self.lyap0 = sample.lyapunov;
+            self.energy0 = Some(sim.total_energy(x, &data));
+        }
+        self.last_v = Some(sample.lyapunov);
+        self.series.push(sample);
+        if !last {
+            return Ok(None);
+        }
+        let final_state = sim.final_state(t, x, eval, &data)?;
+        let energy = EnergyReport {
+            initial_total: self.energy0.unwrap_or(0.0),
+            final_total: sim.total_energy(x, &data),
+            actuator_work: x.energy[0],
+            damping_dissipated: x.energy[1],
+            friction_dissipated: x.energy[2],
+            lyapunov_initial: self.lyap0,
+        };
+        let mut warnings = sim.warnings.clone();
+        warnings.extend(self.limits.warnings(&sim.model));
+        let saturated_steps = self.saturated_steps;
+        let max_tau = &self.max_tau;
+        if saturated_steps > 0 {
+            warnings.push(format!(
+                "joint torques were saturated at the torque limits during {saturated_steps} steps ({:.3} s)",
+                saturated_steps as f64 * sim.dt
+            ));
+        } else if sim.controller.saturation.is_none() {
+            let over: Vec<String> = (0..nt)
+                .filter_map(|k| {
+                    let (i, j) = sim.joint_of(k);
+                    let lim = sim.model.arms[i].torque_limits?[j];
+                    (max_tau[k] > lim).then(|| {
+                        format!(
+                            "arm {} joint {}: {:.2} > {:.1}",
+                            i + 1,
+                            j + 1,
+                            max_tau[k],
+                            lim
+                        )
+                    })
+                })
+                .collect();
+            if !over.is_empty() {
+                warnings.push(format!(
+                    "max |tau| exceeds the reference torque limits [N m] ({}); set controller.torque_saturation to clamp",
+                    over.join("; ")
+                ));
+            }
+        }
+        Ok(Some(SimResult {
+            format: RESULT_FORMAT.to_string(),
+            name: sim.name.clone(),
+            description: sim.description.clone(),
+            arms: sim.arms.to_vec(),
+            summary: Summary {
+                final_state,
+                prediction: sim.prediction.clone().and_then(|p| p.ok()),
+                max_lyapunov_increase: self.max_v_increase,
+                max_constraint_drift: self.max_drift,
+                max_abs_torque: max_tau.as_slice()[..nt].to_vec(),
+                wall_time_s: self.clock.elapsed_s(),
+                steps: sim.steps,
+                energy,
+                saturated_steps,
+            },
+            series: std::mem::take(&mut self.series),
+            warnings,
+        }))
     }
 }
 

@@ -1,0 +1,309 @@
+//! Batches: several runs that share their chain model advance together, one run per SIMD
+//! lane ([`Lanes`]), through the same generic code as a single run, so that each run's
+//! result equals its own [`Simulation::run`] bit for bit (every sample, the summary, the
+//! warnings; only the wall time differs).
+//!
+//! A lane whose run ends (its last step, a failure, a cancellation) is refilled with the
+//! next run at once, so runs of different durations keep the lanes busy. Runs that
+//! cannot share a batch ([`batchable`]: another chain model, time step or integrator,
+//! the projection on, a law of another structure) run as single runs, in their turn.
+//!
+//! Per-lane decisions are masks, not branches: the quaternion signs, saturation and the
+//! sampled force sensor act per lane (see [`evaluate_lanes_into`]).
+
+use crate::control::laws::{Controller, ControllerState};
+use crate::dynamics::chain::ChainData;
+use crate::dynamics::spatial::*;
+use crate::sim::closed_loop::*;
+use crate::sim::simulation::{OBSERVE_EVERY, Recorder, Simulation, check_finite};
+use coopsim_api::SimResult;
+
+/// Lanes of a batch: 4 (two SSE2 registers per value; see BENCHMARKS.md, "Batches in
+/// SIMD lanes") natively, 2 (one simd128 register) in wasm32.
+pub const BATCH_LANES: usize = if cfg!(target_arch = "wasm32") { 2 } else { 4 };
+
+/// Whether `b` can run in one batch with `a`: the same chain model (arms, object,
+/// grasps, gravity, stabilisation), time step and integrator, no projection (it has no
+/// lane form), and controllers of the same structure.
+pub fn batchable(a: &Simulation, b: &Simulation) -> bool {
+    a.dt == b.dt
+        && a.integrator == b.integrator
+        && !a.model.stabilization.projection
+        && a.model == b.model
+        && Controller::<Lanes<2>>::gather(&[&a.controller, &b.controller]).is_ok()
+}
+
+/// One run in a lane.
+struct Slot {
+    /// The caller's index of the run.
+    index: usize,
+    sim: Simulation,
+    recorder: Recorder,
+    /// Its step.
+    n: u64,
+}
+
+/// Runs every simulation of `runs` (index, compiled run), [`BATCH_LANES`] at a time when
+/// they share their model, and hands each run's result to `done(index, result)` as soon
+/// as it ends (not in index order). `progress(index, t, duration)` is called as
+/// [`crate::Observer::progress`] is in a single run; `false` cancels that run.
+pub fn run_all(
+    runs: impl IntoIterator<Item = (usize, Simulation)>,
+    progress: &mut dyn FnMut(usize, f64, f64) -> bool,
+    done: &mut dyn FnMut(usize, Result<SimResult, SimError>),
+) {
+    run_lanes::<BATCH_LANES>(runs, progress, done)
+}
+
+/// [`run_all`] with `L` lanes (1 runs every simulation on its own).
+pub fn run_lanes<const L: usize>(
+    runs: impl IntoIterator<Item = (usize, Simulation)>,
+    progress: &mut dyn FnMut(usize, f64, f64) -> bool,
+    done: &mut dyn FnMut(usize, Result<SimResult, SimError>),
+) {
+    let mut runs = runs.into_iter().peekable();
+    while let Some((index, sim)) = runs.next() {
+        if L == 1 || sim.model.stabilization.projection {
+            done(index, sim.run(&mut |t, d| progress(index, t, d)));
+            continue;
+        }
+        // A batch of this run and the ones after it that share its model; the first
+        // one that does not starts the next batch.
+        let mut batch = Batch::<L>::new(sim.clone());
+        let mut first = Some((index, sim));
+        loop {
+            while let Some(k) = batch.free_lane() {
+                let candidate = first.take().or_else(|| match runs.peek() {
+                    Some((_, s)) if batchable(&batch.lead, s) => runs.next(),
+                    _ => None,
+                });
+                let Some((i, s)) = candidate else {
+                    batch.park_free_lanes();
+                    break;
+                };
+                if let Err(e) = batch.admit(k, i, s) {
+                    done(i, Err(e));
+                }
+            }
+            if batch.active() == 0 {
+                break;
+            }
+            batch.step(progress, done);
+        }
+    }
+}
+
+/// L lanes of runs that share one model.
+struct Batch<const L: usize> {
+    /// The run the batch was formed on (its model, time step, integrator and law
+    /// structure are every lane's).
+    lead: Simulation,
+    slots: [Option<Slot>; L],
+    ctrl: Controller<Lanes<L>>,
+    cstate: ControllerState<Lanes<L>>,
+    x: State<Lanes<L>>,
+    data: ChainData<Lanes<L>>,
+    eval: Evaluation<Lanes<L>>,
+    stage: Evaluation<Lanes<L>>,
+    /// Each lane's controller as a single run's (the batch's is gathered from these when
+    /// a lane is refilled).
+    lane_ctrl: Vec<Controller>,
+    /// Lanes without a run that hold the lead's start.
+    parked: [bool; L],
+}
+
+impl<const L: usize> Batch<L> {
+    fn new(lead: Simulation) -> Self {
+        let ctrls = vec![lead.controller.clone(); L];
+        let refs: Vec<&Controller> = ctrls.iter().collect();
+        let Ok(ctrl) = Controller::gather(&refs) else {
+            unreachable!("one controller gathers with itself")
+        };
+        let mut data = ChainData::default();
+        let cstate0 = lead.initial_controller_state(&mut data);
+        let cstate = ControllerState::gather(&vec![&cstate0; L]);
+        let x = State::gather(&vec![&lead.x0; L]);
+        Self {
+            slots: std::array::from_fn(|_| None),
+            ctrl,
+            cstate,
+            x,
+            data: ChainData::default(),
+            eval: Evaluation::default(),
+            stage: Evaluation::default(),
+            lane_ctrl: ctrls,
+            parked: [true; L],
+            lead,
+        }
+    }
+
+    /// A lane without a run.
+    fn free_lane(&self) -> Option<usize> {
+        self.slots.iter().position(Option::is_none)
+    }
+
+    fn active(&self) -> usize {
+        self.slots.iter().filter(|s| s.is_some()).count()
+    }
+
+    /// Puts run `index` into free lane `k`, starting as [`Simulation::run`] starts.
+    fn admit(&mut self, k: usize, index: usize, sim: Simulation) -> Result<(), SimError> {
+        let mut data = ChainData::default();
+        let start = sim.start_state(&mut data)?;
+        self.set_lane(k, &sim.controller, start, sim.x0)?;
+        self.parked[k] = false;
+        self.slots[k] = Some(Slot {
+            index,
+            recorder: Recorder::new(&sim),
+            sim,
+            n: 0,
+        });
+        Ok(())
+    }
+
+    /// Lanes without a run take the lead run's start (a finished or failed run's state
+    /// would go on being integrated, possibly to non-finite values).
+    fn park_free_lanes(&mut self) {
+        for k in 0..L {
+            if self.slots[k].is_none() && !self.parked[k] {
+                let mut data = ChainData::default();
+                let start = self.lead.initial_controller_state(&mut data);
+                let (ctrl, x0) = (self.lead.controller.clone(), self.lead.x0);
+                if self.set_lane(k, &ctrl, start, x0).is_ok() {
+                    self.parked[k] = true;
+                }
+            }
+        }
+    }
+
+    /// Lane `k` takes a run's controller, controller state and state: every lane's
+    /// values as single runs, lane `k` replaced, gathered again (the lane views are
+    /// exact, so the other lanes keep their bits).
+    fn set_lane(
+        &mut self,
+        k: usize,
+        ctrl: &Controller,
+        cstate: ControllerState,
+        x: State,
+    ) -> Result<(), SimError> {
+        let mut states: Vec<ControllerState> = (0..L).map(|j| self.cstate.lane(j)).collect();
+        let mut xs: Vec<State> = (0..L).map(|j| self.x.lane(j)).collect();
+        states[k] = cstate;
+        xs[k] = x;
+        self.lane_ctrl[k] = ctrl.clone();
+        let refs: Vec<&Controller> = self.lane_ctrl.iter().collect();
+        self.ctrl = Controller::gather(&refs).map_err(|_| SimError::Singular {
+            t: 0.0,
+            what: "internal: a batched run's law does not match its batch".into(),
+        })?;
+        self.cstate = ControllerState::gather(&states.iter().collect::<Vec<_>>());
+        self.x = State::gather(&xs.iter().collect::<Vec<_>>());
+        Ok(())
+    }
+
+    /// One step of every lane, in the order of [`Simulation::run`]'s loop.
+    fn step(
+        &mut self,
+        progress: &mut dyn FnMut(usize, f64, f64) -> bool,
+        done: &mut dyn FnMut(usize, Result<SimResult, SimError>),
+    ) {
+        let dt = self.lead.dt;
+        let time = |slots: &[Option<Slot>; L]| {
+            Lanes(std::array::from_fn(|k| {
+                slots[k].as_ref().map_or(0.0, |s| s.n as f64 * dt)
+            }))
+        };
+        let t = time(&self.slots);
+        let mut errors: [Option<SimError>; L] = std::array::from_fn(|_| None);
+        evaluate_lanes_into(
+            &self.lead.model,
+            &self.ctrl,
+            &self.cstate,
+            &self.x,
+            t,
+            &mut self.data,
+            &mut self.eval,
+            &mut |k, e| {
+                errors[k].get_or_insert(e);
+            },
+        );
+        // Simulation::evaluate_at: the sign references follow the state.
+        self.cstate.q_ref = self.eval.action.q;
+        for k in 0..L {
+            let Some(slot) = &mut self.slots[k] else {
+                continue;
+            };
+            let ended = if let Some(e) = errors[k].take() {
+                Some(Err(e))
+            } else {
+                let x = self.x.lane(k);
+                let eval = self.eval.lane(k);
+                let data = &self.data;
+                let drift = lane_of(&data.drift, k);
+                match slot
+                    .recorder
+                    .record(&slot.sim, slot.n, &x, &eval, &drift, &|| data.lane(k))
+                {
+                    Err(e) => Some(Err(e)),
+                    Ok(Some(result)) => {
+                        let d = slot.sim.duration();
+                        progress(slot.index, d, d);
+                        Some(Ok(result))
+                    }
+                    Ok(None) => {
+                        let t = slot.n as f64 * dt;
+                        (slot.n.is_multiple_of(OBSERVE_EVERY)
+                            && !progress(slot.index, t, slot.sim.duration()))
+                        .then_some(Err(SimError::Cancelled { t }))
+                    }
+                }
+            };
+            if let Some(result) = ended {
+                let index = slot.index;
+                self.slots[k] = None;
+                done(index, result);
+            }
+        }
+        if self.active() == 0 {
+            return;
+        }
+        let next = step_lanes(
+            &self.lead.model,
+            &self.ctrl,
+            self.lead.integrator,
+            dt,
+            &self.x,
+            &self.eval,
+            &self.cstate,
+            t,
+            &mut self.data,
+            &mut self.stage,
+            &mut |k, e| {
+                errors[k].get_or_insert(e);
+            },
+        );
+        if let Some(ff) = &self.ctrl.force_feedback
+            && ff.mode == coopsim_api::ForceFeedbackMode::Sampled
+        {
+            self.cstate.measure(ff, &self.eval.h_int, dt, false);
+        }
+        for k in 0..L {
+            let Some(slot) = &mut self.slots[k] else {
+                continue;
+            };
+            let t = slot.n as f64 * dt;
+            let failed = match errors[k].take() {
+                Some(e) => Some(e),
+                None => check_finite(&next.lane(k), t).err(),
+            };
+            if let Some(e) = failed {
+                let index = slot.index;
+                self.slots[k] = None;
+                done(index, Err(e));
+            } else {
+                slot.n += 1;
+            }
+        }
+        self.x = next;
+    }
+}
