@@ -3,6 +3,9 @@
 //! * `coopsim run SCENARIO.json [--out RESULT.json]`: run a v1 scenario (or a reference
 //!   fixture `{"scenario": ..., "expected": ...}`) and write the result JSON.
 //! * `coopsim run --preset NAME`: run a built-in preset.
+//! * `coopsim sweep SWEEP.json [--lanes L] [--threads N]`: run a grid or Monte Carlo
+//!   sweep on this machine (runs that share their model in SIMD batches of L) and write
+//!   its table, the job service's sweep result JSON.
 //! * `coopsim presets [NAME]`: list the presets, or print one preset's scenario JSON.
 //! * `coopsim urdf ROBOT.urdf [--base LINK] [--tip LINK]`: the link tree of a URDF, and the
 //!   arm a chain of it makes (joints, limits, bodies) — to choose `base_link`/`tip_link`.
@@ -50,6 +53,29 @@ enum Command {
         /// Leave out the time series (summary and warnings only).
         #[arg(long)]
         summary_only: bool,
+    },
+    /// Run a parameter sweep (grid or Monte Carlo) on this machine and write its table
+    /// (the sweep result JSON of the job service; stdout by default).
+    Sweep {
+        /// The sweep: `{"sweep": {...}}` as submitted to POST /v1/jobs, or the sweep
+        /// object itself.
+        file: PathBuf,
+        /// Write the result here instead of stdout.
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+        /// Indent the JSON.
+        #[arg(long)]
+        pretty: bool,
+        /// Runs per SIMD batch (1: each run alone; 2, 4 or 8). Runs that share their
+        /// model share a batch; each run's row is the same either way.
+        #[arg(long, default_value_t = coopsim_sim::sim::batch::BATCH_LANES)]
+        lanes: usize,
+        /// Threads [default: the machine's cores].
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Most runs accepted.
+        #[arg(long, default_value_t = 4096)]
+        max_runs: usize,
     },
     /// List the presets, or print the scenario JSON of one.
     Presets {
@@ -416,6 +442,68 @@ fn run(
     }
 }
 
+/// `coopsim sweep`: plans the sweep as the job service does at submission, runs it here.
+fn sweep(
+    file: &std::path::Path,
+    out: Option<PathBuf>,
+    pretty: bool,
+    lanes: usize,
+    threads: Option<usize>,
+    max_runs: usize,
+) -> Result<(), Failure> {
+    if ![1, 2, 4, 8].contains(&lanes) {
+        return Err(invalid(format!(
+            "--lanes must be 1, 2, 4 or 8, got {lanes}"
+        )));
+    }
+    if threads == Some(0) {
+        return Err(invalid("--threads must be at least 1"));
+    }
+    let text = std::fs::read_to_string(file)
+        .map_err(|e| invalid(format!("cannot read {}: {e}", file.display())))?;
+    let mut doc: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| invalid(format!("{} is not JSON: {e}", file.display())))?;
+    let doc = match doc.get_mut("sweep") {
+        Some(inner) => inner.take(),
+        None => doc,
+    };
+    let spec: coopsim_api::SweepSpec = serde_json::from_value(doc)
+        .map_err(|e| invalid(format!("invalid sweep {}: {e}", file.display())))?;
+    let plan =
+        coopsim_sim::sweep::plan_sweep(&spec, max_runs, coopsim_sim::sweep::Check::Submission)
+            .map_err(|e| invalid(format!("invalid sweep {}:\n{e}", file.display())))?;
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    });
+    let total = plan.len();
+    let result = coopsim_sim::sweep::run_plan(&plan, lanes, threads, &|done| {
+        if done == total || done.is_multiple_of(16) {
+            eprint!("\r{done}/{total} runs");
+        }
+    });
+    eprintln!(
+        "\r{} runs: {} succeeded, {} failed, in {:.2} s ({lanes} lanes, {threads} threads)",
+        result.runs, result.succeeded, result.failed, result.wall_time_s
+    );
+    let json = if pretty {
+        serde_json::to_string_pretty(&result)
+    } else {
+        serde_json::to_string(&result)
+    }
+    .map_err(|e| Failure {
+        message: format!("cannot serialise the result: {e}"),
+        code: 1,
+    })?;
+    match out {
+        Some(path) => std::fs::write(&path, json + "\n")
+            .map_err(|e| invalid(format!("cannot write {}: {e}", path.display()))),
+        None => {
+            println!("{json}");
+            Ok(())
+        }
+    }
+}
+
 /// Replaces every arm's `urdf_file` (relative to the scenario file's folder) by the
 /// document it names. Only the command line reads files; the server refuses them.
 fn read_urdf_files(s: &mut coopsim_api::Scenario, dir: &std::path::Path) -> Result<(), Failure> {
@@ -724,6 +812,14 @@ fn main() -> ExitCode {
             pretty,
             summary_only,
         } => run(scenario, preset, out, pretty, summary_only),
+        Command::Sweep {
+            file,
+            out,
+            pretty,
+            lanes,
+            threads,
+            max_runs,
+        } => sweep(&file, out, pretty, lanes, threads, max_runs),
         Command::Presets { name } => list_presets(name),
         Command::Urdf {
             file,

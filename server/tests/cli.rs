@@ -209,3 +209,63 @@ fn urdf_command_shows_the_tree_and_the_chain() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8(out.stderr).unwrap().contains("\"tool0\""));
 }
+
+/// `coopsim sweep` runs a Monte Carlo sweep here: in SIMD batches on two threads its
+/// table equals, number for number, the table of every run alone on one thread; bad
+/// options and bad sweeps exit 2 naming the problem.
+#[test]
+fn sweep_runs_in_batches_and_equals_every_run_alone() {
+    let dir = std::env::temp_dir().join(format!("coopsim-sweep-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sweep = serde_json::json!({"sweep": {
+        "base": {"preset": "inconsistent_pd", "overrides": {"/sim/duration": 0.2}},
+        "monte_carlo": {"samples": 9, "seed": 5, "perturbations": [
+            {"path": "/controller/kp_pos/0", "mode": "scale", "distribution": "uniform", "low": 0.8, "high": 1.2},
+            {"path": "/setpoint/p_ad/2", "mode": "add", "distribution": "normal", "mean": 0.0, "std": 0.01}
+        ]}
+    }});
+    let file = dir.join("sweep.json");
+    std::fs::write(&file, sweep.to_string()).unwrap();
+    let table = |args: &[&str], name: &str| {
+        let out = dir.join(name);
+        let status = coopsim()
+            .arg("sweep")
+            .arg(&file)
+            .args(args)
+            .arg("-o")
+            .arg(&out)
+            .status()
+            .unwrap();
+        assert!(status.success(), "{args:?}");
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        v.as_object_mut().unwrap().remove("wall_time_s");
+        v
+    };
+    let alone = table(&["--lanes", "1", "--threads", "1"], "alone.json");
+    let batched = table(&["--lanes", "4", "--threads", "2"], "batched.json");
+    assert_eq!(alone["format"], "coopsim-sweep-v1");
+    assert_eq!(alone["runs"], 9);
+    assert_eq!(alone["succeeded"], 9, "{alone}");
+    assert_eq!(alone, batched);
+    let out = coopsim()
+        .arg("sweep")
+        .arg(&file)
+        .args(["--lanes", "3"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8(out.stderr)
+            .unwrap()
+            .contains("--lanes must be 1, 2, 4 or 8")
+    );
+    let mut bad = sweep.clone();
+    bad["sweep"]["monte_carlo"]["samples"] = serde_json::json!(0);
+    std::fs::write(&file, bad.to_string()).unwrap();
+    let out = coopsim().arg("sweep").arg(&file).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("/sweep/monte_carlo/samples"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

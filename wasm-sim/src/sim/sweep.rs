@@ -685,3 +685,109 @@ pub fn aggregates(rows: &[SweepRow]) -> BTreeMap<String, Aggregate> {
         })
         .collect()
 }
+
+/// Runs every run of `plan` on this machine and tables them as the job service does:
+/// `threads` threads (1: on the calling thread, as in the browser) take runs in index
+/// order and run them through the batch path ([`crate::sim::batch`]) `lanes` at a time
+/// (1, 2, 4 or 8; 1 runs each alone). Every row equals the row of the run alone.
+/// `on_row(rows_done)` is called after each row.
+pub fn run_plan(
+    plan: &SweepPlan,
+    lanes: usize,
+    threads: usize,
+    on_row: &(dyn Fn(usize) + Sync),
+) -> SweepResult {
+    let clock = crate::sim::clock::Clock::start();
+    let total = plan.len();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let rows: std::sync::Mutex<Vec<Option<SweepRow>>> = std::sync::Mutex::new(vec![None; total]);
+    let put = |index: usize, outcome: Result<SweepRunSummary, String>| {
+        let (status, error, summary) = match outcome {
+            Ok(s) => (coopsim_api::JobStatus::Succeeded, None, Some(s)),
+            Err(e) => (coopsim_api::JobStatus::Failed, Some(e), None),
+        };
+        let row = SweepRow {
+            index: index as u32,
+            values: plan.values(index),
+            status,
+            error,
+            summary,
+        };
+        let done = {
+            let mut g = rows
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            if let Some(slot) = g.get_mut(index) {
+                *slot = Some(row);
+            }
+            g.iter().filter(|r| r.is_some()).count()
+        };
+        on_row(done);
+    };
+    let worker = || {
+        // Compiled runs in index order; a run that does not compile is its row at once.
+        let runs = std::iter::from_fn(|| {
+            loop {
+                let index = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if index >= total {
+                    return None;
+                }
+                match plan
+                    .scenario(index)
+                    .and_then(|s| Simulation::new(&s).map_err(|e| e.to_string()))
+                {
+                    Ok(sim) => return Some((index, sim)),
+                    Err(e) => put(
+                        index,
+                        Err(format!("simulation_error: invalid scenario: {e}")),
+                    ),
+                }
+            }
+        });
+        let done = &mut |index: usize, r: Result<SimResult, crate::sim::closed_loop::SimError>| {
+            put(
+                index,
+                r.map(|r| summarize(&r))
+                    .map_err(|e| format!("simulation_error: {e}")),
+            )
+        };
+        let progress = &mut |_: usize, _: f64, _: f64| true;
+        use crate::sim::batch::run_lanes;
+        match lanes {
+            1 => run_lanes::<1>(runs, progress, done),
+            2 => run_lanes::<2>(runs, progress, done),
+            8 => run_lanes::<8>(runs, progress, done),
+            _ => run_lanes::<4>(runs, progress, done),
+        }
+    };
+    if threads <= 1 {
+        worker();
+    } else {
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(worker);
+            }
+        });
+    }
+    let rows: Vec<SweepRow> = rows
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+        .into_iter()
+        .flatten()
+        .collect();
+    let succeeded = rows
+        .iter()
+        .filter(|r| r.status == coopsim_api::JobStatus::Succeeded)
+        .count() as u32;
+    SweepResult {
+        format: coopsim_api::SWEEP_FORMAT.into(),
+        name: plan.name.clone(),
+        parameters: plan.parameters.clone(),
+        runs: total as u32,
+        succeeded,
+        failed: rows.len() as u32 - succeeded,
+        aggregates: aggregates(&rows),
+        rows,
+        wall_time_s: clock.elapsed_s(),
+    }
+}
