@@ -18,9 +18,10 @@ use crate::sim::closed_loop::*;
 use crate::sim::simulation::{OBSERVE_EVERY, Recorder, Simulation, check_finite};
 use coopsim_api::SimResult;
 
-/// Lanes of a batch: 4 (two SSE2 registers per value; see BENCHMARKS.md, "Batches in
-/// SIMD lanes") natively, 2 (one simd128 register) in wasm32.
-pub const BATCH_LANES: usize = if cfg!(target_arch = "wasm32") { 2 } else { 4 };
+/// Lanes of a batch: one SIMD register of `f64`, measured best (BENCHMARKS.md, "Batches
+/// in SIMD lanes"): 4 with AVX (a build for such a CPU, e.g. `-C target-cpu=x86-64-v3`),
+/// else 2 (SSE2, the default x86-64 build; simd128 in wasm32).
+pub const BATCH_LANES: usize = if cfg!(target_feature = "avx") { 4 } else { 2 };
 
 /// Whether `b` can run in one batch with `a`: the same chain model (arms, object,
 /// grasps, gravity, stabilisation), time step and integrator, no projection (it has no
