@@ -11,7 +11,7 @@
 //! * [`dynamics`]: one arm's algorithms and the closed chain's KKT solve;
 //! * [`control`]: task-space variables, grasp algebra, the regulators;
 //! * [`analysis`]: the paper's equilibria, energy and the Lyapunov function;
-//! * [`sim`]: integration, recording, presets, sweeps;
+//! * [`sim`]: integration, recording, batches of runs in SIMD lanes, presets, sweeps;
 //! * [`labs`]: teaching labs, student variants and their computed answers.
 //!
 //! Immutable models ([`model::ArmModel`], [`dynamics::chain::ChainModel`],
@@ -19,8 +19,10 @@
 //! ([`dynamics::arm::ArmKinematics`], [`dynamics::chain::ChainData`],
 //! [`control::laws::ControllerState`]); algorithms are free functions over them. An arm
 //! has any number n of joints from 6 to [`dynamics::spatial::MAX_JOINTS`]; joint-space
-//! buffers have that fixed capacity, so a step never allocates. Pure Rust: no wasm, HTTP
-//! or async types here.
+//! buffers have that fixed capacity, so a step never allocates. The per-state data and
+//! the algorithms are generic over their scalar ([`dynamics::real::Real`]): `f64` for one
+//! run, `Lanes<L>` for L runs in SIMD lanes, each lane bit-identical to its own run. Pure
+//! Rust: no wasm, HTTP or async types here.
 //!
 //! ```
 //! let scenario = coopsim_sim::sim::presets::preset("consistent").unwrap().scenario;

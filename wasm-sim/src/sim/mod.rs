@@ -1,6 +1,7 @@
 //! Running a compiled scenario: one closed-loop evaluation and the integrators
-//! ([`closed_loop`]), the run with its recording ([`simulation`]), presets ([`presets`]),
-//! job requests and sweeps ([`sweep`]), and the deterministic noise source ([`rng`]).
+//! ([`closed_loop`]), the run with its recording ([`simulation`]), runs that share a
+//! model in SIMD batches ([`batch`]), presets ([`presets`]), job requests and sweeps
+//! ([`sweep`]), and the deterministic noise source ([`rng`]).
 
 pub mod batch;
 pub mod clock;
