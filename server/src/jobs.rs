@@ -41,8 +41,8 @@ use crate::store::{
 };
 use crate::time::now_ms;
 use coopsim_api::{
-    JobError, JobKind, JobPhase, JobStatus, Progress, Scenario, SimResult, SweepBase, SweepResult,
-    SweepRow, SweepRunSummary, SweepSpec,
+    JobError, JobKind, JobPhase, JobStatus, Progress, Scenario, SimResult, SweepBase, SweepRow,
+    SweepRunSummary, SweepSpec,
 };
 use coopsim_sim::sweep::SweepPlan;
 use coopsim_sim::{Simulation, sweep};
@@ -988,13 +988,9 @@ impl Manager {
             )
             .await;
         lock(&ctx.tracker).1.remove(&index);
-        let (status, error, summary) = match out {
-            RunOutcome::Done(s) => (JobStatus::Succeeded, None, Some(s)),
-            RunOutcome::Failed(e) => (
-                JobStatus::Failed,
-                Some(format!("{}: {}", e.code, e.message)),
-                None,
-            ),
+        let outcome = match out {
+            RunOutcome::Done(s) => Ok(s),
+            RunOutcome::Failed(e) => Err(format!("{}: {}", e.code, e.message)),
             RunOutcome::Cancelled => {
                 let progress = live.progress();
                 self.end_item(item, rec, live, Outcome::Cancelled, progress, ctx.started)
@@ -1002,13 +998,7 @@ impl Manager {
                 return;
             }
         };
-        let row = SweepRow {
-            index,
-            values: ctx.plan.values(index as usize),
-            status,
-            error,
-            summary,
-        };
+        let row = sweep::row(&ctx.plan, index, outcome);
         let stored = match serde_json::to_string(&row) {
             Ok(text) => {
                 self.with_store(move |s| s.put_sweep_row(id, index, &text))
@@ -1055,10 +1045,9 @@ impl Manager {
         id: u64,
         ctx: &Arc<SweepCtx>,
     ) -> Result<(Outcome, Progress), JobError> {
-        let name = ctx.plan.name.clone();
-        let parameters = ctx.plan.parameters.clone();
         let total = ctx.total;
         let started = ctx.started;
+        let plan_ctx = ctx.clone();
         let assembled = self
             .with_store(move |store| {
                 let rows = store.sweep_rows(id)?;
@@ -1075,21 +1064,7 @@ impl Manager {
                         rows.len()
                     )));
                 }
-                let succeeded = rows
-                    .iter()
-                    .filter(|r| r.status == JobStatus::Succeeded)
-                    .count() as u32;
-                let result = SweepResult {
-                    format: coopsim_api::SWEEP_FORMAT.into(),
-                    name,
-                    parameters,
-                    runs: total,
-                    succeeded,
-                    failed: total - succeeded,
-                    aggregates: sweep::aggregates(&rows),
-                    rows,
-                    wall_time_s: started.elapsed().as_secs_f64(),
-                };
+                let result = sweep::table(&plan_ctx.plan, rows, started.elapsed().as_secs_f64());
                 serde_json::to_string(&result).map_err(|e| StoreError(e.to_string()))
             })
             .await;

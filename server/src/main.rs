@@ -423,10 +423,19 @@ fn run(
     if summary_only {
         result.series.clear();
     }
+    write_result(&result, out, pretty)
+}
+
+/// Writes a result's JSON to `out` (stdout without it), indented with `pretty`.
+fn write_result(
+    result: &impl serde::Serialize,
+    out: Option<PathBuf>,
+    pretty: bool,
+) -> Result<(), Failure> {
     let json = if pretty {
-        serde_json::to_string_pretty(&result)
+        serde_json::to_string_pretty(result)
     } else {
-        serde_json::to_string(&result)
+        serde_json::to_string(result)
     }
     .map_err(|e| Failure {
         message: format!("cannot serialise the result: {e}"),
@@ -485,23 +494,7 @@ fn sweep(
         "\r{} runs: {} succeeded, {} failed, in {:.2} s ({lanes} lanes, {threads} threads)",
         result.runs, result.succeeded, result.failed, result.wall_time_s
     );
-    let json = if pretty {
-        serde_json::to_string_pretty(&result)
-    } else {
-        serde_json::to_string(&result)
-    }
-    .map_err(|e| Failure {
-        message: format!("cannot serialise the result: {e}"),
-        code: 1,
-    })?;
-    match out {
-        Some(path) => std::fs::write(&path, json + "\n")
-            .map_err(|e| invalid(format!("cannot write {}: {e}", path.display()))),
-        None => {
-            println!("{json}");
-            Ok(())
-        }
-    }
+    write_result(&result, out, pretty)
 }
 
 /// Replaces every arm's `urdf_file` (relative to the scenario file's folder) by the

@@ -98,3 +98,28 @@ pub fn preset(name: &str) -> coopsim_api::Scenario {
         .expect("preset exists")
         .scenario
 }
+
+/// A state in the transient of a preset: moving, with a drift of the order of 1e-12.
+pub fn moving_state(
+    name: &str,
+    steps: usize,
+) -> (
+    coopsim_sim::Simulation,
+    coopsim_sim::dynamics::spatial::ChainVec,
+    coopsim_sim::dynamics::spatial::ChainVec,
+) {
+    let sim = coopsim_sim::Simulation::new(&preset(name)).expect("preset compiles");
+    let mut data = coopsim_sim::dynamics::chain::ChainData::default();
+    let mut cstate = sim.initial_controller_state(&mut data);
+    let mut x = sim.x0;
+    for n in 0..steps {
+        let t = n as f64 * sim.dt;
+        let eval = sim
+            .evaluate_at(&x, &mut cstate, t, &mut data)
+            .expect("preset evaluates");
+        x = sim
+            .step(&x, &eval, &cstate, t, &mut data)
+            .expect("preset steps");
+    }
+    (sim, x.q, x.qd)
+}

@@ -12,36 +12,14 @@ use coopsim_sim::dynamics::chain::*;
 use coopsim_sim::dynamics::spatial::*;
 use coopsim_tests::*;
 
-/// A state in the transient of a preset: moving, with a drift of about 1e-12.
-fn moving_state(name: &str, steps: usize) -> (Simulation, ChainVec, ChainVec) {
-    let sim = Simulation::new(&preset(name)).unwrap();
-    let mut data = ChainData::default();
-    let mut cstate = sim.initial_controller_state(&mut data);
-    let mut x = sim.x0;
-    for n in 0..steps {
-        let t = n as f64 * sim.dt;
-        let eval = sim.evaluate_at(&x, &mut cstate, t, &mut data).unwrap();
-        x = sim.step(&x, &eval, &cstate, t, &mut data).unwrap();
-    }
-    (sim, x.q, x.qd)
-}
-
-/// A deterministic pseudo-random number in [-1, 1) (a 64-bit LCG).
-fn noise(seed: &mut u64) -> f64 {
-    *seed = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    (*seed >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-}
-
 /// Lane `k`'s state: the moving state, perturbed (different in every lane, and off the
 /// grasp constraint, so that drift and its stabilisation differ too).
-fn lane_state(q: &ChainVec, qd: &ChainVec, dofs: usize, seed: &mut u64) -> [ChainVec; 3] {
+fn lane_state(q: &ChainVec, qd: &ChainVec, dofs: usize, rng: &mut TestRng) -> [ChainVec; 3] {
     let mut out = [*q, *qd, ChainVec::zeros()];
     for j in 0..dofs {
-        out[0][j] += 0.05 * noise(seed);
-        out[1][j] += 0.3 * noise(seed);
-        out[2][j] = 20.0 * noise(seed);
+        out[0][j] += 0.05 * rng.uniform(-1.0, 1.0);
+        out[1][j] += 0.3 * rng.uniform(-1.0, 1.0);
+        out[2][j] = 20.0 * rng.uniform(-1.0, 1.0);
     }
     out
 }
@@ -85,9 +63,9 @@ fn lanes_of<const L: usize>(v: &[ChainVec; L]) -> ChainVec<Lanes<L>> {
 fn check_lanes<const L: usize>(name: &str, seed: u64) {
     let (sim, q, qd) = moving_state(name, 150);
     let model = &sim.model;
-    let mut seed = seed;
+    let mut rng = TestRng::new(seed);
     let states: [[ChainVec; 3]; L] =
-        std::array::from_fn(|_| lane_state(&q, &qd, model.dofs(), &mut seed));
+        std::array::from_fn(|_| lane_state(&q, &qd, model.dofs(), &mut rng));
     let (qs, qds, taus) = (
         lanes_of(&states.map(|s| s[0])),
         lanes_of(&states.map(|s| s[1])),
@@ -144,9 +122,9 @@ fn every_lane_equals_its_scalar_run_panda_ur5() {
 fn a_failed_lane_reports_its_scalar_error_and_spares_the_others() {
     let (sim, q, qd) = moving_state("inconsistent_pd", 50);
     let model = &sim.model;
-    let mut seed = 9;
+    let mut rng = TestRng::new(9);
     let mut states: [[ChainVec; 3]; 4] =
-        std::array::from_fn(|_| lane_state(&q, &qd, model.dofs(), &mut seed));
+        std::array::from_fn(|_| lane_state(&q, &qd, model.dofs(), &mut rng));
     states[2][0][model.offset(1) + 1] = f64::NAN;
     let (qs, qds, taus) = (
         lanes_of(&states.map(|s| s[0])),
@@ -198,20 +176,20 @@ mod trajectories {
 
     /// `L` variants of a preset: gains, set-points and initial joint positions differ.
     fn variants<const L: usize>(name: &str, seed: u64) -> Vec<Simulation> {
-        let mut seed = seed;
+        let mut rng = TestRng::new(seed);
         (0..L)
             .map(|_| {
                 let mut sim = Simulation::new(&preset(name)).unwrap();
                 let c = &mut sim.controller;
-                c.kp *= 1.0 + 0.3 * noise(&mut seed);
-                c.kd *= 1.0 + 0.3 * noise(&mut seed);
+                c.kp *= 1.0 + 0.3 * rng.uniform(-1.0, 1.0);
+                c.kd *= 1.0 + 0.3 * rng.uniform(-1.0, 1.0);
                 for i in 0..2 {
                     for r in 0..3 {
-                        c.setpoints.p_d[i][r] += 0.01 * noise(&mut seed);
+                        c.setpoints.p_d[i][r] += 0.01 * rng.uniform(-1.0, 1.0);
                     }
                 }
                 for j in 0..sim.model.dofs() {
-                    sim.x0.q[j] += 0.02 * noise(&mut seed);
+                    sim.x0.q[j] += 0.02 * rng.uniform(-1.0, 1.0);
                 }
                 sim
             })
@@ -398,7 +376,7 @@ mod runner {
     }
 
     fn runs() -> Vec<Simulation> {
-        let mut seed = 21;
+        let mut rng = TestRng::new(21);
         let mut out = Vec::new();
         for (k, name) in [
             "inconsistent_pd",
@@ -417,9 +395,9 @@ mod runner {
         {
             let duration = 0.1 + 0.05 * (k % 4) as f64;
             let mut sim = Simulation::new(&short(name, duration)).unwrap();
-            sim.controller.kp *= 1.0 + 0.3 * noise(&mut seed);
+            sim.controller.kp *= 1.0 + 0.3 * rng.uniform(-1.0, 1.0);
             for j in 0..sim.model.dofs() {
-                sim.x0.q[j] += 0.02 * noise(&mut seed);
+                sim.x0.q[j] += 0.02 * rng.uniform(-1.0, 1.0);
             }
             if k == 4 {
                 // Diverges: a stiffness far beyond what the time step can integrate.

@@ -12,20 +12,6 @@ use nalgebra::{DMatrix, DVector};
 /// Residual of the KKT equations for O(10) N wrenches and O(10) rad/s^2 accelerations.
 const KKT_TOL: f64 = 1e-10;
 
-/// A state in the transient of a preset: moving, with drift of the order of 1e-12.
-fn moving_state(name: &str, steps: usize) -> (Simulation, ChainVec, ChainVec) {
-    let sim = Simulation::new(&preset(name)).unwrap();
-    let mut data = ChainData::default();
-    let mut cstate = sim.initial_controller_state(&mut data);
-    let mut x = sim.x0;
-    for n in 0..steps {
-        let t = n as f64 * sim.dt;
-        let eval = sim.evaluate_at(&x, &mut cstate, t, &mut data).unwrap();
-        x = sim.step(&x, &eval, &cstate, t, &mut data).unwrap();
-    }
-    (sim, x.q, x.qd)
-}
-
 /// Arm `i`'s Jacobian (6 x n_i) as a dense matrix.
 fn jacobian(data: &ChainData, model: &ChainModel, i: usize) -> DMatrix<f64> {
     let n = model.arms[i].n;

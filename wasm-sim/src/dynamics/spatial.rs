@@ -269,13 +269,10 @@ fn jmat_mul_k<T: Real, const N: usize>(m: &JMat<T>, x: &JVec<T>, n: usize) -> JV
     out
 }
 
-/// `A B` for 3 x 3 matrices, written out with nalgebra's summation order
-/// (`((a_i0 b_0j + a_i1 b_1j) + a_i2 b_2j)`, the same bits). nalgebra's generic product
-/// is not inlined for [`Lanes`] and multiplies by its `alpha = 1` and `beta` there.
+/// The 3 x 3 matrix with entries `e(i, j)` (written out: nalgebra's `from_fn` goes
+/// through the same slow fill for lanes as its `zeros`, see [`Zeroed`]).
 #[inline(always)]
-pub fn mul3<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
-    let e =
-        |i: usize, j: usize| a[(i, 0)] * b[(0, j)] + a[(i, 1)] * b[(1, j)] + a[(i, 2)] * b[(2, j)];
+fn mat3_of<T: Real>(e: impl Fn(usize, usize) -> T) -> Mat3<T> {
     Mat3::new(
         e(0, 0),
         e(0, 1),
@@ -289,22 +286,18 @@ pub fn mul3<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
     )
 }
 
+/// `A B` for 3 x 3 matrices, written out with nalgebra's summation order
+/// (`((a_i0 b_0j + a_i1 b_1j) + a_i2 b_2j)`, the same bits). nalgebra's generic product
+/// is not inlined for [`Lanes`] and multiplies by its `alpha = 1` and `beta` there.
+#[inline(always)]
+pub fn mul3<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
+    mat3_of(|i, j| a[(i, 0)] * b[(0, j)] + a[(i, 1)] * b[(1, j)] + a[(i, 2)] * b[(2, j)])
+}
+
 /// `A B^T` for 3 x 3 matrices (as `A * B.transpose()`, the same bits).
 #[inline(always)]
 pub fn mul3_t<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
-    let e =
-        |i: usize, j: usize| a[(i, 0)] * b[(j, 0)] + a[(i, 1)] * b[(j, 1)] + a[(i, 2)] * b[(j, 2)];
-    Mat3::new(
-        e(0, 0),
-        e(0, 1),
-        e(0, 2),
-        e(1, 0),
-        e(1, 1),
-        e(1, 2),
-        e(2, 0),
-        e(2, 1),
-        e(2, 2),
-    )
+    mat3_of(|i, j| a[(i, 0)] * b[(j, 0)] + a[(i, 1)] * b[(j, 1)] + a[(i, 2)] * b[(j, 2)])
 }
 
 /// `A v` for a 3 x 3 matrix (nalgebra's summation order, the same bits).
@@ -317,17 +310,7 @@ pub fn mul3v<T: Real>(a: &Mat3<T>, v: &Vec3<T>) -> Vec3<T> {
 /// `u v^T` (as nalgebra's `u * v.transpose()`, the same bits).
 #[inline(always)]
 pub fn outer3<T: Real>(u: &Vec3<T>, v: &Vec3<T>) -> Mat3<T> {
-    Mat3::new(
-        u[0] * v[0],
-        u[0] * v[1],
-        u[0] * v[2],
-        u[1] * v[0],
-        u[1] * v[1],
-        u[1] * v[2],
-        u[2] * v[0],
-        u[2] * v[1],
-        u[2] * v[2],
-    )
+    mat3_of(|i, j| u[i] * v[j])
 }
 
 /// `R I R^T` for a symmetric `I` (an inertia to world axes): `T = R I`, then only the

@@ -702,17 +702,7 @@ pub fn run_plan(
     let next = std::sync::atomic::AtomicUsize::new(0);
     let rows: std::sync::Mutex<Vec<Option<SweepRow>>> = std::sync::Mutex::new(vec![None; total]);
     let put = |index: usize, outcome: Result<SweepRunSummary, String>| {
-        let (status, error, summary) = match outcome {
-            Ok(s) => (coopsim_api::JobStatus::Succeeded, None, Some(s)),
-            Err(e) => (coopsim_api::JobStatus::Failed, Some(e), None),
-        };
-        let row = SweepRow {
-            index: index as u32,
-            values: plan.values(index),
-            status,
-            error,
-            summary,
-        };
+        let row = row(plan, index as u32, outcome);
         let done = {
             let mut g = rows
                 .lock()
@@ -775,6 +765,27 @@ pub fn run_plan(
         .into_iter()
         .flatten()
         .collect();
+    table(plan, rows, clock.elapsed_s())
+}
+
+/// Run `index`'s row: its swept values and its summary, or why it failed
+/// (`"code: message"`).
+pub fn row(plan: &SweepPlan, index: u32, outcome: Result<SweepRunSummary, String>) -> SweepRow {
+    let (status, error, summary) = match outcome {
+        Ok(s) => (coopsim_api::JobStatus::Succeeded, None, Some(s)),
+        Err(e) => (coopsim_api::JobStatus::Failed, Some(e), None),
+    };
+    SweepRow {
+        index,
+        values: plan.values(index as usize),
+        status,
+        error,
+        summary,
+    }
+}
+
+/// The sweep's table from its rows (every run's, in index order) and its wall time.
+pub fn table(plan: &SweepPlan, rows: Vec<SweepRow>, wall_time_s: f64) -> SweepResult {
     let succeeded = rows
         .iter()
         .filter(|r| r.status == coopsim_api::JobStatus::Succeeded)
@@ -783,11 +794,11 @@ pub fn run_plan(
         format: coopsim_api::SWEEP_FORMAT.into(),
         name: plan.name.clone(),
         parameters: plan.parameters.clone(),
-        runs: total as u32,
+        runs: rows.len() as u32,
         succeeded,
         failed: rows.len() as u32 - succeeded,
         aggregates: aggregates(&rows),
         rows,
-        wall_time_s: clock.elapsed_s(),
+        wall_time_s,
     }
 }
