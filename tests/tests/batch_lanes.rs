@@ -348,14 +348,14 @@ mod trajectories {
     }
 }
 
-/// Whole runs through the batch runner (`sim::batch::run_lanes`): every run's result
+/// Whole runs through the batch runner (`sim::batch::run_with_lanes`): every run's result
 /// (series, summary, warnings; all but the wall time) or error equals its own
 /// `Simulation::run`, with runs of different durations refilling lanes, a diverging
 /// run, a cancelled run, and runs of another model in between (their own batch).
 mod runner {
     use super::*;
     use coopsim_api::SimResult;
-    use coopsim_sim::sim::batch::{batchable, run_lanes};
+    use coopsim_sim::sim::batch::{batchable, run_with_lanes};
     use coopsim_sim::sim::closed_loop::SimError;
 
     fn without_wall_time(r: &Result<SimResult, SimError>) -> String {
@@ -430,8 +430,9 @@ mod runner {
             expected[2]
         );
         let mut got: Vec<Option<String>> = vec![None; sims.len()];
-        run_lanes::<L>(
-            sims.into_iter().enumerate(),
+        run_with_lanes(
+            L,
+            &mut sims.into_iter().enumerate(),
             &mut |i, t, _d| cancel(i, t),
             &mut |i, r| {
                 assert!(got[i].is_none(), "run {i} ended twice");
@@ -440,6 +441,44 @@ mod runner {
         );
         for (i, (g, e)) in got.iter().zip(&expected).enumerate() {
             assert_eq!(g.as_deref(), Some(e.as_str()), "run {i} with {L} lanes");
+        }
+    }
+
+    /// Runs that alternate between two models are grouped by model: at L = 2 the PUMA
+    /// runs 0, 2 share a batch (run 4 joins when they end), then the Panda runs 1, 3 and
+    /// 5; every result still equals its single run.
+    #[test]
+    fn runs_of_alternating_models_are_grouped_by_model() {
+        let sims: Vec<Simulation> = (0..6)
+            .map(|k| {
+                let name = if k % 2 == 0 {
+                    "inconsistent_pd"
+                } else {
+                    "panda_pair"
+                };
+                let mut sim = Simulation::new(&short(name, 0.1)).unwrap();
+                sim.controller.kp *= 1.0 + 0.05 * k as f64;
+                sim
+            })
+            .collect();
+        let expected: Vec<String> = sims
+            .iter()
+            .map(|s| without_wall_time(&s.run(&mut |_, _| true)))
+            .collect();
+        let mut order = Vec::new();
+        let mut got: Vec<Option<String>> = vec![None; sims.len()];
+        run_with_lanes(
+            2,
+            &mut sims.into_iter().enumerate(),
+            &mut |_, _, _| true,
+            &mut |i, r| {
+                order.push(i);
+                got[i] = Some(without_wall_time(&r));
+            },
+        );
+        assert_eq!(order, [0, 2, 4, 1, 3, 5]);
+        for (i, (g, e)) in got.iter().zip(&expected).enumerate() {
+            assert_eq!(g.as_deref(), Some(e.as_str()), "run {i}");
         }
     }
 

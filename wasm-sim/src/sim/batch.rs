@@ -5,8 +5,9 @@
 //!
 //! A lane whose run ends (its last step, a failure, a cancellation) is refilled with the
 //! next run at once, so runs of different durations keep the lanes busy. Runs that
-//! cannot share a batch ([`batchable`]: another chain model, time step or integrator,
-//! the projection on, a law of another structure) run as single runs, in their turn.
+//! cannot share a batch ([`batchable`]: another chain model, time step or integrator, a
+//! law of another structure) wait for a batch of their own (up to [`LOOKAHEAD`] of
+//! them), so runs are grouped by model; runs with the projection on run alone.
 //!
 //! Per-lane decisions are masks, not branches: the quaternion signs, saturation and the
 //! sampled force sensor act per lane (see [`evaluate_lanes_into`]).
@@ -49,35 +50,69 @@ struct Slot {
 /// as it ends (not in index order). `progress(index, t, duration)` is called as
 /// [`crate::Observer::progress`] is in a single run; `false` cancels that run.
 pub fn run_all(
-    runs: impl IntoIterator<Item = (usize, Simulation)>,
+    runs: &mut dyn Iterator<Item = (usize, Simulation)>,
     progress: &mut dyn FnMut(usize, f64, f64) -> bool,
     done: &mut dyn FnMut(usize, Result<SimResult, SimError>),
 ) {
-    run_lanes::<BATCH_LANES>(runs, progress, done)
+    run_with_lanes(BATCH_LANES, runs, progress, done)
 }
 
-/// [`run_all`] with `L` lanes (1 runs every simulation on its own).
-pub fn run_lanes<const L: usize>(
-    runs: impl IntoIterator<Item = (usize, Simulation)>,
+/// [`run_all`] with `lanes` lanes: 1 (every run alone), 2, 4 or 8; another count runs
+/// with [`BATCH_LANES`] (in wasm32 every count but 1 does).
+///
+/// Not generic, so that the batch code is compiled here, with this crate's
+/// optimisation level: instantiated in a caller's crate it takes the caller's (the
+/// server's debug build ran batches 70x slower than single runs).
+pub fn run_with_lanes(
+    lanes: usize,
+    runs: &mut dyn Iterator<Item = (usize, Simulation)>,
     progress: &mut dyn FnMut(usize, f64, f64) -> bool,
     done: &mut dyn FnMut(usize, Result<SimResult, SimError>),
 ) {
-    let mut runs = runs.into_iter().peekable();
-    while let Some((index, sim)) = runs.next() {
+    match lanes {
+        1 => {
+            for (index, sim) in runs {
+                done(index, sim.run(&mut |t, d| progress(index, t, d)));
+            }
+        }
+        // The browser module carries one lane count (each is a copy of the dynamics).
+        #[cfg(not(target_arch = "wasm32"))]
+        2 => run_lanes::<2>(runs, progress, done),
+        #[cfg(not(target_arch = "wasm32"))]
+        4 => run_lanes::<4>(runs, progress, done),
+        #[cfg(not(target_arch = "wasm32"))]
+        8 => run_lanes::<8>(runs, progress, done),
+        _ => run_lanes::<BATCH_LANES>(runs, progress, done),
+    }
+}
+
+/// How many runs of other models a batch looks past for runs of its own model: the
+/// runs it passes wait (compiled, a few kilobytes each) and form the next batches, so
+/// a sweep whose runs alternate between models still runs in full batches.
+pub const LOOKAHEAD: usize = 64;
+
+/// [`run_all`] with `L` lanes.
+fn run_lanes<const L: usize>(
+    runs: &mut dyn Iterator<Item = (usize, Simulation)>,
+    progress: &mut dyn FnMut(usize, f64, f64) -> bool,
+    done: &mut dyn FnMut(usize, Result<SimResult, SimError>),
+) {
+    // Runs passed over by a batch of another model, in their order.
+    let mut waiting: std::collections::VecDeque<(usize, Simulation)> = Default::default();
+    while let Some((index, sim)) = waiting.pop_front().or_else(|| runs.next()) {
         if L == 1 || sim.model.stabilization.projection {
             done(index, sim.run(&mut |t, d| progress(index, t, d)));
             continue;
         }
-        // A batch of this run and the ones after it that share its model; the first
-        // one that does not starts the next batch.
+        // A batch of this run and the later ones that share its model (the waiting
+        // ones first); the runs of other models it passes wait for the next batches.
         let mut batch = Batch::<L>::new(sim.clone());
         let mut first = Some((index, sim));
         loop {
             while let Some(k) = batch.free_lane() {
-                let candidate = first.take().or_else(|| match runs.peek() {
-                    Some((_, s)) if batchable(&batch.lead, s) => runs.next(),
-                    _ => None,
-                });
+                let candidate = first
+                    .take()
+                    .or_else(|| next_of_model(&batch.lead, &mut waiting, runs));
                 let Some((i, s)) = candidate else {
                     batch.park_free_lanes();
                     break;
@@ -92,6 +127,27 @@ pub fn run_lanes<const L: usize>(
             batch.step(progress, done);
         }
     }
+}
+
+/// The next run that can join `lead`'s batch: the first such waiting run, else the
+/// next one of `runs`, passing over (into `waiting`, up to [`LOOKAHEAD`]) those that
+/// cannot.
+fn next_of_model(
+    lead: &Simulation,
+    waiting: &mut std::collections::VecDeque<(usize, Simulation)>,
+    runs: &mut dyn Iterator<Item = (usize, Simulation)>,
+) -> Option<(usize, Simulation)> {
+    if let Some(at) = waiting.iter().position(|(_, s)| batchable(lead, s)) {
+        return waiting.remove(at);
+    }
+    while waiting.len() < LOOKAHEAD {
+        let (i, s) = runs.next()?;
+        if batchable(lead, &s) {
+            return Some((i, s));
+        }
+        waiting.push_back((i, s));
+    }
+    None
 }
 
 /// L lanes of runs that share one model.

@@ -716,7 +716,7 @@ pub fn run_plan(
     };
     let worker = || {
         // Compiled runs in index order; a run that does not compile is its row at once.
-        let runs = std::iter::from_fn(|| {
+        let mut runs = std::iter::from_fn(|| {
             loop {
                 let index = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 if index >= total {
@@ -742,13 +742,7 @@ pub fn run_plan(
             )
         };
         let progress = &mut |_: usize, _: f64, _: f64| true;
-        use crate::sim::batch::run_lanes;
-        match lanes {
-            1 => run_lanes::<1>(runs, progress, done),
-            2 => run_lanes::<2>(runs, progress, done),
-            8 => run_lanes::<8>(runs, progress, done),
-            _ => run_lanes::<4>(runs, progress, done),
-        }
+        crate::sim::batch::run_with_lanes(lanes, &mut runs, progress, done);
     };
     if threads <= 1 {
         worker();
