@@ -44,6 +44,8 @@ use coopsim_api::{
     JobError, JobKind, JobPhase, JobStatus, Progress, Scenario, SimResult, SweepBase, SweepRow,
     SweepRunSummary, SweepSpec,
 };
+use coopsim_sim::sim::batch::{self, BATCH_LANES};
+use coopsim_sim::sim::closed_loop::SimError;
 use coopsim_sim::sweep::SweepPlan;
 use coopsim_sim::{Simulation, sweep};
 use futures_util::FutureExt;
@@ -147,6 +149,11 @@ struct SweepCtx {
     all: f64,
     total: u32,
     started: Instant,
+    /// Its runs do not share their model: claimed one at a time here (no batches).
+    alone: AtomicBool,
+    /// Runs a batch gave back, compiled: a worker here that claims one again runs it
+    /// without compiling it twice.
+    spare: Mutex<HashMap<u32, Simulation>>,
     /// Rows stored (by every instance, as last heard from the store), and the simulated
     /// time of the runs running here.
     tracker: Mutex<(u32, HashMap<u32, f64>)>,
@@ -280,6 +287,49 @@ enum RunOutcome<T> {
     Done(T),
     Failed(JobError),
     Cancelled,
+}
+
+/// A run of a sweep this worker holds: its claim and its job's record at its start.
+struct HeldRun {
+    item: Claimed,
+    rec: JobRecord,
+    /// Claimed with the batch's first run ([`JobStore::claim_more`]).
+    extra: bool,
+}
+
+/// What a batch's simulation thread reports of its runs.
+enum BatchNews {
+    /// The run cannot share the batch's lanes: it goes back to the queue.
+    Alone(u32),
+    /// The run ended.
+    Ended(u32, Box<RunOutcome<SweepRunSummary>>),
+}
+
+/// Builds a run on a simulation thread: its sample count checked against `max_samples`,
+/// compiled once (counted in `metrics`).
+fn compile(
+    scenario: Result<Scenario, String>,
+    max_samples: u64,
+    metrics: &Metrics,
+) -> Result<Simulation, JobError> {
+    let fail = |code: &str, message: String| JobError {
+        code: code.into(),
+        message,
+    };
+    let scenario =
+        scenario.map_err(|e| fail("simulation_error", format!("invalid scenario: {e}")))?;
+    let samples = scenario.sim.samples();
+    if samples > max_samples {
+        return Err(fail(
+            "limit_exceeded",
+            format!(
+                "the run records {samples} samples, more than the limit of {max_samples} (--max-run-samples)"
+            ),
+        ));
+    }
+    metrics.compiles.inc();
+    Simulation::new(&scenario)
+        .map_err(|e| fail("simulation_error", format!("invalid scenario: {e}")))
 }
 
 /// What the simulation thread hands back of a run: the job's result JSON for a single
@@ -909,6 +959,8 @@ impl Manager {
             plan,
             total,
             started: Instant::now(),
+            alone: AtomicBool::new(false),
+            spare: Mutex::new(HashMap::new()),
             tracker: Mutex::new((stored, HashMap::new())),
         });
         *slot = Some(ctx.clone());
@@ -940,7 +992,11 @@ impl Manager {
         });
     }
 
-    /// One run of a sweep: simulate, store its row; the last row ends the job.
+    /// A batch of a sweep's runs: `item` and up to [`BATCH_LANES`] − 1 more of the
+    /// sweep's queued runs claimed with it run together on one worker in SIMD lanes
+    /// ([`coopsim_sim::sim::batch`]; each run's result is its own run's, bit for bit),
+    /// and each run's row is stored as the run ends; the last row ends the job. Runs that
+    /// cannot share the lanes (another model) are given back at once for any worker.
     async fn run_sweep_item(
         self: &Arc<Self>,
         item: Claimed,
@@ -950,7 +1006,6 @@ impl Manager {
         permit: OwnedSemaphorePermit,
     ) {
         let id = item.job;
-        let index = item.index;
         // The item keeps its worker while the sweep resolves.
         let ctx = match self.sweep_ctx(id, spec, live).await {
             Ok(c) => c,
@@ -969,24 +1024,154 @@ impl Manager {
                 .await;
             return;
         }
-        let on = {
-            let (ctx, live) = (ctx.clone(), live.clone());
-            Arc::new(move |t: f64| {
-                lock(&ctx.tracker).1.insert(index, t);
-                Self::publish_sweep(&ctx, &live);
-            })
+        let mut runs = HashMap::from([(
+            item.index,
+            HeldRun {
+                item,
+                rec,
+                extra: false,
+            },
+        )]);
+        if BATCH_LANES > 1 && !ctx.alone.load(Ordering::Relaxed) {
+            for r in self.claim_batch(id, live).await {
+                runs.insert(r.item.index, r);
+            }
+        }
+        let mut indices: Vec<u32> = runs.keys().copied().collect();
+        indices.sort_unstable();
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let simulation = self.simulate_batch(ctx.clone(), indices, permit, live.clone(), tx);
+        let news = async {
+            while let Some(n) = rx.recv().await {
+                match n {
+                    BatchNews::Alone(index) => {
+                        if let Some(run) = runs.remove(&index) {
+                            self.give_back(run, live).await;
+                        }
+                    }
+                    BatchNews::Ended(index, out) => {
+                        if let Some(run) = runs.remove(&index) {
+                            self.sweep_run_ended(run, &ctx, live, *out).await;
+                        }
+                    }
+                }
+            }
         };
-        let plan_ctx = ctx.clone();
-        let finish: Finish<SweepRunSummary> = Box::new(|r: SimResult| Ok(sweep::summarize(&r)));
-        let out = self
-            .simulate(
-                move || plan_ctx.plan.scenario(index as usize),
-                permit,
-                live.clone(),
-                on,
-                finish,
-            )
-            .await;
+        let (ran, ()) = tokio::join!(simulation, news);
+        // Runs the simulation thread did not report (it died): their rows say why.
+        let why = match ran {
+            Ok(Ok(())) => "the batch ended without its result".to_string(),
+            Ok(Err(p)) => format!("the simulation panicked: {}", panic_message(p)),
+            Err(e) => format!("worker failed: {e}"),
+        };
+        let mut left: Vec<HeldRun> = runs.into_values().collect();
+        left.sort_unstable_by_key(|r| r.item.index);
+        for run in left {
+            let out = RunOutcome::Failed(internal(why.clone()));
+            self.sweep_run_ended(run, &ctx, live, out).await;
+        }
+    }
+
+    /// Up to [`BATCH_LANES`] − 1 more queued runs of sweep `id`, claimed and started.
+    async fn claim_batch(&self, id: u64, live: &Arc<LiveJob>) -> Vec<HeldRun> {
+        let owner = self.instance.clone();
+        let lease = self.limits.lease();
+        let max = u32::try_from(BATCH_LANES - 1).unwrap_or(0);
+        let claimed = match self
+            .with_store(move |s| s.claim_more(id, &owner, now_ms(), lease, max))
+            .await
+        {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!(job = id, error = %e, "cannot claim more runs; the run goes alone");
+                return Vec::new();
+            }
+        };
+        let max_attempts = self.limits.max_attempts;
+        let mut runs = Vec::with_capacity(claimed.len());
+        for item in claimed {
+            lock(&self.held).insert((id, item.index));
+            if item.took_over {
+                self.metrics.takeovers.inc();
+                tracing::warn!(
+                    job = id,
+                    run = item.index,
+                    "lease taken over from an instance that stopped renewing it"
+                );
+            }
+            match self
+                .with_store(move |store| store.start(&item, now_ms(), max_attempts))
+                .await
+            {
+                Ok(Started::Running { record, .. }) => {
+                    live.items.fetch_add(1, Ordering::SeqCst);
+                    runs.push(HeldRun {
+                        item,
+                        rec: record,
+                        extra: true,
+                    });
+                    continue;
+                }
+                Ok(Started::GaveUp(rec)) => {
+                    tracing::warn!(job = id, attempts = rec.attempts, "job given up");
+                    self.end_job(rec);
+                }
+                Ok(Started::NotQueued) => {}
+                Err(e) => {
+                    tracing::warn!(job = id, run = item.index, error = %e, "cannot start a run of the batch; giving it back");
+                    self.release(item).await;
+                }
+            }
+            lock(&self.held).remove(&(id, item.index));
+        }
+        runs
+    }
+
+    /// Gives a run of a batch that cannot share its lanes back to the queue, as if it
+    /// had not been claimed, and wakes a worker for it.
+    async fn give_back(&self, run: HeldRun, live: &Arc<LiveJob>) {
+        let item = run.item;
+        let owner = self.instance.clone();
+        if let Err(e) = self
+            .with_store(move |store| store.unclaim(&item, &owner))
+            .await
+        {
+            tracing::error!(job = item.job, run = item.index, error = %e, "cannot give a run back; it is taken over when its lease expires");
+        }
+        self.run_left(&run, live);
+        self.wake.notify_one();
+    }
+
+    /// A run of a batch this worker no longer holds (the batch's first run is held
+    /// until the batch ends, by [`Manager::run_item`]'s caller).
+    fn run_left(&self, run: &HeldRun, live: &LiveJob) {
+        if run.extra {
+            live.items.fetch_sub(1, Ordering::SeqCst);
+            lock(&self.held).remove(&(run.item.job, run.item.index));
+        }
+    }
+
+    /// One run of a sweep ended: its row is stored; the last row ends the job.
+    async fn sweep_run_ended(
+        &self,
+        run: HeldRun,
+        ctx: &Arc<SweepCtx>,
+        live: &Arc<LiveJob>,
+        out: RunOutcome<SweepRunSummary>,
+    ) {
+        self.sweep_row(&run, ctx, live, out).await;
+        self.run_left(&run, live);
+    }
+
+    async fn sweep_row(
+        &self,
+        run: &HeldRun,
+        ctx: &Arc<SweepCtx>,
+        live: &Arc<LiveJob>,
+        out: RunOutcome<SweepRunSummary>,
+    ) {
+        let (item, rec) = (run.item, run.rec.clone());
+        let (id, index) = (item.job, item.index);
         lock(&ctx.tracker).1.remove(&index);
         let outcome = match out {
             RunOutcome::Done(s) => Ok(s),
@@ -1016,10 +1201,10 @@ impl Manager {
                     let mut g = lock(&ctx.tracker);
                     g.0 = g.0.max(done);
                 }
-                Self::publish_sweep(&ctx, live);
+                Self::publish_sweep(ctx, live);
             }
             Ok(RowStored::Last) => {
-                let (outcome, progress) = match self.assemble(id, &ctx).await {
+                let (outcome, progress) = match self.assemble(id, ctx).await {
                     Ok(done) => done,
                     Err(error) => (Outcome::Failed { error }, live.progress()),
                 };
@@ -1036,6 +1221,112 @@ impl Manager {
                 .await;
             }
         }
+    }
+
+    /// Runs `indices` of a sweep on one simulation thread, holding `permit`: each run is
+    /// built and compiled there; the ones that share the first one's model run in SIMD
+    /// lanes ([`batch::run_all`]), the others are reported [`BatchNews::Alone`]; each
+    /// run is reported [`BatchNews::Ended`] as it ends, with its row's summary.
+    async fn simulate_batch(
+        &self,
+        ctx: Arc<SweepCtx>,
+        indices: Vec<u32>,
+        permit: OwnedSemaphorePermit,
+        live: Arc<LiveJob>,
+        tx: tokio::sync::mpsc::UnboundedSender<BatchNews>,
+    ) -> Result<std::thread::Result<()>, String> {
+        let metrics = self.metrics.clone();
+        let max_samples = self.limits.max_run_samples;
+        self.pool
+            .run(move || {
+                let _permit = permit;
+                let started = Instant::now();
+                let out = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                    let send = |n: BatchNews| {
+                        let _ = tx.send(n); // the job's task has gone: nothing to report
+                    };
+                    let mut sims: Vec<(usize, Simulation)> = Vec::with_capacity(indices.len());
+                    let mut sizes = HashMap::new();
+                    for &index in &indices {
+                        let scenario = ctx.plan.scenario(index as usize);
+                        if let Ok(s) = &scenario {
+                            sizes.insert(index as usize, (s.sim.steps(), s.sim.duration));
+                        }
+                        if let Some(sim) = lock(&ctx.spare).remove(&index) {
+                            sims.push((index as usize, sim));
+                            continue;
+                        }
+                        match compile(scenario, max_samples, &metrics) {
+                            Ok(sim) => sims.push((index as usize, sim)),
+                            Err(e) => {
+                                send(BatchNews::Ended(index, Box::new(RunOutcome::Failed(e))))
+                            }
+                        }
+                    }
+                    // The first run's model is the batch's; the others go back.
+                    let mut batch = Vec::with_capacity(sims.len());
+                    let mut extras = 0;
+                    for (index, sim) in sims {
+                        match batch.first() {
+                            None => batch.push((index, sim)),
+                            Some((_, lead)) => {
+                                extras += 1;
+                                if batch::batchable(lead, &sim) {
+                                    batch.push((index, sim));
+                                } else {
+                                    lock(&ctx.spare).insert(index as u32, sim);
+                                    send(BatchNews::Alone(index as u32));
+                                }
+                            }
+                        }
+                    }
+                    if extras > 0 && batch.len() == 1 {
+                        // The sweep's runs do not share their model (a mass sweep):
+                        // its later runs here are claimed one at a time.
+                        ctx.alone.store(true, Ordering::Relaxed);
+                    }
+                    let batched = batch.len() > 1;
+                    let mut last = Instant::now();
+                    batch::run_all(
+                        &mut batch.into_iter(),
+                        &mut |index, t, _| {
+                            if live.cancelled() {
+                                return false;
+                            }
+                            lock(&ctx.tracker).1.insert(index as u32, t);
+                            if last.elapsed() >= PUBLISH_EVERY {
+                                last = Instant::now();
+                                Self::publish_sweep(&ctx, &live);
+                            }
+                            true
+                        },
+                        &mut |index, result| {
+                            let out = match result {
+                                Err(SimError::Cancelled { .. }) => RunOutcome::Cancelled,
+                                Err(e) => RunOutcome::Failed(JobError {
+                                    code: "simulation_error".into(),
+                                    message: e.to_string(),
+                                }),
+                                Ok(r) => {
+                                    if let Some(&(steps, duration)) = sizes.get(&index) {
+                                        metrics.steps.inc_by(steps);
+                                        metrics.simulated_seconds.inc_by(duration);
+                                    }
+                                    metrics.runs.inc();
+                                    if batched {
+                                        metrics.batched_runs.inc();
+                                    }
+                                    RunOutcome::Done(sweep::summarize(&r))
+                                }
+                            };
+                            send(BatchNews::Ended(index as u32, Box::new(out)));
+                        },
+                    );
+                }));
+                metrics.busy_seconds.inc_by(started.elapsed().as_secs_f64());
+                out
+            })
+            .await
     }
 
     /// Every run has its row in the store: the result is assembled from them (rows of
@@ -1105,23 +1396,14 @@ impl Manager {
                         message,
                     })
                 };
-                let scenario = match scenario() {
-                    Ok(s) => s,
-                    Err(e) => return fail("simulation_error", format!("invalid scenario: {e}")),
-                };
-                let samples = scenario.sim.samples();
-                if samples > max_samples {
-                    return fail(
-                        "limit_exceeded",
-                        format!(
-                            "the run records {samples} samples, more than the limit of {max_samples} (--max-run-samples)"
-                        ),
-                    );
-                }
-                metrics.compiles.inc();
-                let sim = match Simulation::new(&scenario) {
+                let scenario = scenario();
+                let size = scenario
+                    .as_ref()
+                    .ok()
+                    .map(|s| (s.sim.steps(), s.sim.duration));
+                let sim = match compile(scenario, max_samples, &metrics) {
                     Ok(sim) => sim,
-                    Err(e) => return fail("simulation_error", format!("invalid scenario: {e}")),
+                    Err(e) => return RunOutcome::Failed(e),
                 };
                 let mut last = Instant::now();
                 let result = sim.run(&mut |t: f64, _d: f64| {
@@ -1135,13 +1417,13 @@ impl Manager {
                     true
                 });
                 match result {
-                    Err(coopsim_sim::sim::closed_loop::SimError::Cancelled { .. }) => {
-                        RunOutcome::Cancelled
-                    }
+                    Err(SimError::Cancelled { .. }) => RunOutcome::Cancelled,
                     Err(e) => fail("simulation_error", e.to_string()),
                     Ok(r) => {
-                        metrics.steps.inc_by(scenario.sim.steps());
-                        metrics.simulated_seconds.inc_by(scenario.sim.duration);
+                        if let Some((steps, duration)) = size {
+                            metrics.steps.inc_by(steps);
+                            metrics.simulated_seconds.inc_by(duration);
+                        }
                         metrics.runs.inc();
                         match finish(r) {
                             Ok(t) => RunOutcome::Done(t),

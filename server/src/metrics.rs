@@ -27,6 +27,8 @@ pub struct Metrics {
     /// Worker wall time spent simulating [s].
     pub busy_seconds: Counter<f64, AtomicU64>,
     pub runs: Counter,
+    /// Runs of sweeps that ran in a batch of SIMD lanes with other runs.
+    pub batched_runs: Counter,
     pub jobs_finished: Counter,
     /// Scenario compilations (`Simulation::new`): one at each submission, one before
     /// each run.
@@ -51,6 +53,7 @@ impl Metrics {
             simulated_seconds: Counter::default(),
             busy_seconds: Counter::default(),
             runs: Counter::default(),
+            batched_runs: Counter::default(),
             jobs_finished: Counter::default(),
             compiles: Counter::default(),
             takeovers: Counter::default(),
@@ -79,6 +82,11 @@ impl Metrics {
             "runs",
             "Simulation runs completed since start",
             m.runs.clone(),
+        );
+        registry.register(
+            "batched_runs",
+            "Runs of sweeps completed in a batch of SIMD lanes with other runs",
+            m.batched_runs.clone(),
         );
         registry.register(
             "simulated_seconds",

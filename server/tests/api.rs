@@ -122,6 +122,66 @@ async fn run_lifecycle_result_equals_cli_bit_for_bit() {
     s.stop().await;
 }
 
+/// The workers run a sweep's runs in SIMD batches when the runs share their model: the
+/// job's table equals, number for number, the table of every run alone (`coopsim sweep
+/// --lanes 1`), and the metrics count the runs that ran batched. A sweep of the true
+/// object mass (runs that cannot share lanes) runs each run alone on either worker; the
+/// runs a batch gave back are not counted as attempts.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn workers_run_sweeps_in_batches_equal_to_every_run_alone() {
+    use coopsim_sim::sim::batch::BATCH_LANES;
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = start(&dir.path().join("db"), limits(1)).await;
+    // Eight runs on one worker: batches of BATCH_LANES consecutive runs, none alone.
+    let shared = json!({"sweep": {
+        "base": {"preset": "inconsistent_pd", "overrides": {"/sim/duration": 0.3}},
+        "monte_carlo": {"samples": 8, "seed": 11, "perturbations": [
+            {"path": "/controller/kp_pos/0", "mode": "scale", "distribution": "uniform", "low": 0.8, "high": 1.2},
+            {"path": "/setpoint/p_ad/2", "mode": "add", "distribution": "normal", "mean": 0.0, "std": 0.01}
+        ]}
+    }});
+    let mass = json!({"sweep": {
+        "base": {"preset": "inconsistent_pd", "overrides": {"/sim/duration": 0.3}},
+        "grid": [{"path": "/object/mass", "values": [2.0, 2.5, 3.0, 3.5, 4.0]}]
+    }});
+    for (body, batched) in [
+        (&shared, if BATCH_LANES > 1 { 8.0 } else { 0.0 }),
+        (&mass, 0.0),
+    ] {
+        let before = s.metric("coopsim_batched_runs_total").await;
+        let id = s.submit(body).await;
+        let job = s.wait_terminal(id).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+        assert_eq!(job["attempts"], 1, "{job}");
+        let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
+        table.as_object_mut().unwrap().remove("wall_time_s");
+        let alone = cli_sweep_alone(body);
+        assert_eq!(alone["succeeded"], alone["runs"], "{alone}");
+        assert_eq!(table, alone);
+        assert_eq!(
+            s.metric("coopsim_batched_runs_total").await - before,
+            batched,
+            "{body}"
+        );
+        assert_eq!(s.metric("coopsim_leases_held").await, 0.0);
+    }
+    s.stop().await;
+    // Two workers: each takes runs of the mass sweep and gives back what it cannot batch.
+    let mut s = start(&dir.path().join("db2"), limits(2)).await;
+    let id = s.submit(&mass).await;
+    let job = s.wait_terminal(id).await;
+    assert_eq!(
+        (&job["status"], &job["attempts"]),
+        (&json!("succeeded"), &json!(1)),
+        "{job}"
+    );
+    let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
+    table.as_object_mut().unwrap().remove("wall_time_s");
+    assert_eq!(table, cli_sweep_alone(&mass));
+    assert_eq!(s.metric("coopsim_batched_runs_total").await, 0.0);
+    s.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn grid_sweep_rows_equal_single_runs_and_aggregates_hold() {
     let dir = tempfile::tempdir().unwrap();

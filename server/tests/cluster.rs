@@ -152,12 +152,13 @@ async fn three_instances_share_a_256_run_sweep_and_a_kill_9_loses_no_run() {
         "too late to kill: {j}"
     );
     let mut c = procs.pop().unwrap();
-    /// Runs the two survivors can hold completed but not yet stored (`--workers 1`).
-    const IN_FLIGHT: f64 = 2.0;
+    /// Runs the two survivors can hold completed but not yet stored (`--workers 1`,
+    /// one batch of `BATCH_LANES` runs each).
+    const IN_FLIGHT: f64 = 2.0 * coopsim_sim::sim::batch::BATCH_LANES as f64;
     // Freeze C first (SIGSTOP: it completes nothing more), then read the survivors' counts
     // and the rows stored so far: every row missing then is A's or B's work, counted after
-    // their reads except for the run each survivor may have completed (counted) but not yet
-    // stored at the reads: `IN_FLIGHT` (one worker each). Comparing the three counts with
+    // their reads except for the runs each survivor may have completed (counted) but not
+    // yet stored at the reads: `IN_FLIGHT` (one batch each). Comparing the three counts with
     // 256 raced: C can finish a run between a read of its count and the kill.
     let stopped = std::process::Command::new("kill")
         .args(["-STOP", &c.child.id().to_string()])

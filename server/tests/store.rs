@@ -335,6 +335,56 @@ fn sweep_items_and_rows(db: Db) {
     assert_eq!(s.cluster(5).unwrap(), Default::default());
 }
 
+/// `claim_more` takes up to `max` more claimable items of one job, lowest index first
+/// (queued ones and ones whose lease expired, never another job's or a live lease);
+/// `unclaim` makes an item claimable again with its start uncounted.
+fn claim_more_and_unclaim(db: Db) {
+    let s = db.store();
+    let a = s.insert(&sweep_job(6), 1).unwrap();
+    let b = s.insert(&sweep_job(2), 2).unwrap();
+    let i0 = claim(&*s, "A", 10).unwrap();
+    assert_eq!((i0.job, i0.index), (a.id, 0));
+    let more = s.claim_more(a.id, "A", 10, LEASE, 2).unwrap();
+    let idx: Vec<u32> = more.iter().map(|c| c.index).collect();
+    assert_eq!(idx, [1, 2]);
+    assert!(
+        more.iter()
+            .all(|c| c.job == a.id && c.attempts == 1 && !c.took_over)
+    );
+    for it in std::iter::once(&i0).chain(&more) {
+        started(&*s, it, 3);
+    }
+    // B's batch: the rest of A's sweep, capped at `max`, never B's other job.
+    let rest = s.claim_more(a.id, "B", 20, LEASE, 10).unwrap();
+    assert_eq!(rest.iter().map(|c| c.index).collect::<Vec<_>>(), [3, 4, 5]);
+    assert!(s.claim_more(a.id, "C", 20, LEASE, 4).unwrap().is_empty());
+    assert_eq!(s.cluster(20).unwrap().leases, 6);
+    // Given back before its start: claimable again, its claim not counted.
+    s.unclaim(&rest[1], "B").unwrap();
+    s.unclaim(&rest[2], "someone else").unwrap(); // not theirs: nothing changes
+    assert_eq!(s.cluster(20).unwrap().leases, 5);
+    let again = s.claim_more(a.id, "C", 30, LEASE, 4).unwrap();
+    assert_eq!(again.len(), 1);
+    assert_eq!((again[0].index, again[0].attempts), (4, 1));
+    // Expired leases are taken over (A's, renewed last at 10: expired at 1010).
+    s.heartbeat("B", 1000, LEASE, &[], &[]).unwrap();
+    s.heartbeat("C", 1000, LEASE, &[], &[]).unwrap();
+    let taken = s.claim_more(a.id, "D", 1500, LEASE, 8).unwrap();
+    assert_eq!(taken.iter().map(|c| c.index).collect::<Vec<_>>(), [0, 1, 2]);
+    assert!(taken.iter().all(|c| c.took_over && c.attempts == 2));
+    // A job being cancelled gives nothing.
+    let i_b = claim(&*s, "E", 1500).unwrap();
+    assert_eq!(i_b.job, b.id);
+    started(&*s, &i_b, 3);
+    assert!(s.request_cancel(b.id).unwrap());
+    assert!(s.claim_more(b.id, "E", 1500, LEASE, 4).unwrap().is_empty());
+    assert_eq!(
+        s.get(a.id).unwrap().unwrap().attempts,
+        1,
+        "no start counted twice"
+    );
+}
+
 /// An item started `max_attempts` times, each cut short, ends the job failed.
 fn attempts_are_capped(db: Db) {
     let s = db.store();
@@ -563,6 +613,7 @@ both!(
     cancel,
     delete,
     sweep_items_and_rows,
+    claim_more_and_unclaim,
     attempts_are_capped,
     released_starts_are_not_charged,
     release,

@@ -238,6 +238,20 @@ pub trait JobStore: Send + Sync + 'static {
     /// or whose lease has expired, of a job that has not ended and is not being
     /// cancelled (its start count + 1). None when there is no such item.
     fn claim(&self, owner: &str, now_ms: i64, lease_ms: i64) -> StoreResult<Option<Claimed>>;
+    /// [`JobStore::claim`] within one job: up to `max` more of its claimable items,
+    /// lowest index first (a worker runs a batch of a sweep's runs in SIMD lanes).
+    fn claim_more(
+        &self,
+        job: u64,
+        owner: &str,
+        now_ms: i64,
+        lease_ms: i64,
+        max: u32,
+    ) -> StoreResult<Vec<Claimed>>;
+    /// Undoes a claim that was not started ([`JobStore::start`] was not called on it):
+    /// the item is `queued` again and its claim is not counted as a start (a batch
+    /// gives back the runs that cannot share its lanes).
+    fn unclaim(&self, item: &Claimed, owner: &str) -> StoreResult<()>;
     /// After a claim: the job `queued | running -> running` (attempts: the most of its
     /// items) while the item has been started at most `max_attempts` times; else the
     /// job `-> failed` ("gave up after N attempts").

@@ -464,6 +464,75 @@ impl JobStore for PgStore {
         })
     }
 
+    fn claim_more(
+        &self,
+        job: u64,
+        owner: &str,
+        now_ms: i64,
+        lease_ms: i64,
+        max: u32,
+    ) -> StoreResult<Vec<Claimed>> {
+        self.block(async {
+            let c = self.pool.get().await?;
+            // The claim search within one job: its open items by index (the primary
+            // key), locked `FOR UPDATE SKIP LOCKED` as at a claim.
+            let claim = c
+                .prepare_cached(
+                    "WITH c AS (
+                         SELECT w.job, w.idx, w.state FROM work_items w
+                         WHERE w.job = $4
+                           AND (w.state = 'queued' OR (w.state = 'running' AND w.lease_until < $1))
+                           AND (SELECT j.status IN ('queued', 'running') AND NOT j.cancel_requested FROM jobs j WHERE j.id = w.job)
+                         ORDER BY w.idx LIMIT $5 FOR UPDATE OF w SKIP LOCKED)
+                     UPDATE work_items w SET state = 'running', owner = $2, lease_until = $3, attempts = w.attempts + 1
+                     FROM c WHERE w.job = c.job AND w.idx = c.idx
+                     RETURNING w.idx, w.attempts, c.state, w.released",
+                )
+                .await?;
+            let rows = c
+                .query(
+                    &claim,
+                    &[
+                        &now_ms,
+                        &owner,
+                        &(now_ms + lease_ms),
+                        &key(job),
+                        &i64::from(max),
+                    ],
+                )
+                .await?;
+            let mut claimed = rows
+                .iter()
+                .map(|row| {
+                    let state: String = row.try_get(2)?;
+                    Ok(Claimed {
+                        job,
+                        index: u32::try_from(row.try_get::<_, i32>(0)?).unwrap_or(0),
+                        attempts: u32::try_from(row.try_get::<_, i32>(1)?).unwrap_or(0),
+                        released: u32::try_from(row.try_get::<_, i32>(3)?).unwrap_or(0),
+                        took_over: state == "running",
+                    })
+                })
+                .collect::<Result<Vec<_>, tokio_postgres::Error>>()?;
+            claimed.sort_by_key(|c| c.index);
+            Ok(claimed)
+        })
+    }
+
+    fn unclaim(&self, item: &Claimed, owner: &str) -> StoreResult<()> {
+        self.block(async {
+            let c = self.pool.get().await?;
+            c.execute(
+                "UPDATE work_items SET state = 'queued', owner = NULL, lease_until = NULL, attempts = attempts - 1
+                 WHERE job = $1 AND idx = $2 AND owner = $3 AND state = 'running'",
+                &[&key(item.job), &int(item.index), &owner],
+            )
+            .await?;
+            c.execute("SELECT pg_notify($1, '')", &[&CHANNEL]).await?;
+            Ok(())
+        })
+    }
+
     fn start(&self, item: &Claimed, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {
         self.block(async {
             let mut c = self.pool.get().await?;

@@ -115,6 +115,23 @@ SELECT job, idx, state FROM (
         ORDER BY w.job, w.idx LIMIT 1))
 ORDER BY job, idx LIMIT 1";
 
+/// [`CLAIM`] within one job (`?2`), up to `?3` items, lowest index first: the same two
+/// index-ordered searches of `work_items_open`.
+const CLAIM_MORE: &str = "
+SELECT idx, state FROM (
+    SELECT * FROM (
+        SELECT w.idx, w.state FROM work_items w JOIN jobs j ON j.id = w.job
+        WHERE w.state = 'queued' AND w.job = ?2
+          AND j.status IN ('queued', 'running') AND j.cancel_requested = 0
+        ORDER BY w.idx LIMIT ?3)
+    UNION ALL
+    SELECT * FROM (
+        SELECT w.idx, w.state FROM work_items w JOIN jobs j ON j.id = w.job
+        WHERE w.state = 'running' AND w.job = ?2 AND w.lease_until < ?1
+          AND j.status IN ('queued', 'running') AND j.cancel_requested = 0
+        ORDER BY w.idx LIMIT ?3))
+ORDER BY idx LIMIT ?3";
+
 fn open(path: &Path) -> StoreResult<Connection> {
     let c = Connection::open(path)?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
@@ -318,6 +335,53 @@ impl JobStore for SqliteStore {
             released: u32::try_from(released).unwrap_or(0),
             took_over: state == "running",
         }))
+    }
+
+    fn claim_more(
+        &self,
+        job: u64,
+        owner: &str,
+        now_ms: i64,
+        lease_ms: i64,
+        max: u32,
+    ) -> StoreResult<Vec<Claimed>> {
+        let mut c = self.w();
+        let tx = c.transaction()?;
+        let found: Vec<(u32, String)> = tx
+            .prepare_cached(CLAIM_MORE)?
+            .query_map(params![now_ms, key(job), max], |r| {
+                Ok((r.get(0)?, r.get(1)?))
+            })?
+            .collect::<Result<_, _>>()?;
+        let mut claimed = Vec::with_capacity(found.len());
+        for (index, state) in found {
+            let (attempts, released): (i64, i64) = tx
+                .prepare_cached(
+                    "UPDATE work_items SET state = 'running', owner = ?3, lease_until = ?4, attempts = attempts + 1
+                     WHERE job = ?1 AND idx = ?2 RETURNING attempts, released",
+                )?
+                .query_row(params![key(job), index, owner, now_ms + lease_ms], |r| {
+                    Ok((r.get(0)?, r.get(1)?))
+                })?;
+            claimed.push(Claimed {
+                job,
+                index,
+                attempts: u32::try_from(attempts).unwrap_or(u32::MAX),
+                released: u32::try_from(released).unwrap_or(0),
+                took_over: state == "running",
+            });
+        }
+        tx.commit()?;
+        Ok(claimed)
+    }
+
+    fn unclaim(&self, item: &Claimed, owner: &str) -> StoreResult<()> {
+        self.w().execute(
+            "UPDATE work_items SET state = 'queued', owner = NULL, lease_until = NULL, attempts = attempts - 1
+             WHERE job = ?1 AND idx = ?2 AND owner = ?3 AND state = 'running'",
+            params![key(item.job), item.index, owner],
+        )?;
+        Ok(())
     }
 
     fn start(&self, item: &Claimed, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {

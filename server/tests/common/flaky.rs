@@ -63,6 +63,21 @@ impl JobStore for Flaky {
         self.check(false)?;
         self.inner.claim(owner, now_ms, lease_ms)
     }
+    fn claim_more(
+        &self,
+        job: u64,
+        owner: &str,
+        now_ms: i64,
+        lease_ms: i64,
+        max: u32,
+    ) -> StoreResult<Vec<Claimed>> {
+        self.check(false)?;
+        self.inner.claim_more(job, owner, now_ms, lease_ms, max)
+    }
+    fn unclaim(&self, item: &Claimed, owner: &str) -> StoreResult<()> {
+        self.check(true)?;
+        self.inner.unclaim(item, owner)
+    }
     fn start(&self, item: &Claimed, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {
         self.check(true)?;
         if self.start.load(SeqCst) {

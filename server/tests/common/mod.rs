@@ -192,6 +192,38 @@ pub fn cli_result(scenario: &Value) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// The table of a sweep body (`{"sweep": …}`) from `coopsim sweep` with every run alone
+/// on one thread (`--lanes 1 --threads 1`), without its wall time.
+pub fn cli_sweep_alone(body: &Value) -> Value {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sweep.json");
+    std::fs::write(&path, body.to_string()).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_coopsim"))
+        .arg("sweep")
+        .arg(&path)
+        .args(["--lanes", "1", "--threads", "1"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    v.as_object_mut().unwrap().remove("wall_time_s");
+    v
+}
+
+impl TestServer {
+    /// The value of a counter or gauge on `/metrics` (0 when it is not there).
+    pub async fn metric(&self, name: &str) -> f64 {
+        let text = self.text("/metrics").await;
+        text.lines()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(' '))
+            .map_or(0.0, |v| v.parse().unwrap())
+    }
+}
+
 pub fn short(name: &str, duration: f64) -> Value {
     json!({"preset": name, "overrides": {"/sim/duration": duration}})
 }
