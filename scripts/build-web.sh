@@ -15,6 +15,10 @@ cargo build -p coopsim-sim --lib --target wasm32-unknown-unknown --profile wasm-
 rm -rf web/pkg
 wasm-bindgen --target web --out-dir web/pkg target/wasm32-unknown-unknown/wasm-release/coopsim_sim.wasm
 web/node_modules/.bin/wasm-opt -O3 --enable-simd web/pkg/coopsim_sim_bg.wasm -o web/pkg/coopsim_sim_bg.wasm
+echo "== wasm32 build of the sweep module (the batch lanes; loaded by the worker for a sweep)"
+cargo build -p coopsim-sim --lib --target wasm32-unknown-unknown --profile wasm-release --locked --features sweep-module
+wasm-bindgen --target web --out-dir web/pkg/sweep target/wasm32-unknown-unknown/wasm-release/coopsim_sim.wasm
+web/node_modules/.bin/wasm-opt -O3 --enable-simd web/pkg/sweep/coopsim_sim_bg.wasm -o web/pkg/sweep/coopsim_sim_bg.wasm
 # The built-in URDF robots' license texts, linked from the page (not inside the module).
 mkdir -p web/pkg/licenses
 cp wasm-sim/src/model/robots/*.LICENSE web/pkg/licenses/
@@ -24,3 +28,4 @@ mkdir -p web/pkg/katex/fonts
 cp web/node_modules/katex/dist/katex.min.js web/node_modules/katex/dist/katex.min.css web/pkg/katex/
 cp web/node_modules/katex/dist/fonts/KaTeX_* web/pkg/katex/fonts/
 echo "== web/pkg: $(wc -c < web/pkg/coopsim_sim_bg.wasm) bytes of wasm, $(gzip -9c web/pkg/coopsim_sim_bg.wasm | wc -c) gzipped"
+echo "== web/pkg/sweep: $(wc -c < web/pkg/sweep/coopsim_sim_bg.wasm) bytes of wasm, $(gzip -9c web/pkg/sweep/coopsim_sim_bg.wasm | wc -c) gzipped"

@@ -14,9 +14,10 @@ echo "== setup"
 bash scripts/setup.sh test
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
-echo "== cargo clippy (native, and the wasm32 binding)"
+echo "== cargo clippy (native, and the wasm32 bindings: the page's module and the sweep module)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 cargo clippy -p coopsim-sim --all-targets --target wasm32-unknown-unknown --locked -- -D warnings
+cargo clippy -p coopsim-sim --lib --target wasm32-unknown-unknown --features sweep-module --locked -- -D warnings
 echo "== browser page wasm build (web/pkg)"
 bash scripts/build-web.sh
 echo "== workspace tests (the PostgreSQL store's on a real server started by scripts/pg.sh)"

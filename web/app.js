@@ -12,6 +12,10 @@ import init, {
 // Local runs are capped so that they finish in about a second (≈ 15 µs per RK4 step in
 // wasm on a laptop-class core); longer ones go to the server.
 const LOCAL_MAX_STEPS = 60000;
+// Browser sweeps: all runs together within a few seconds (the runs advance two at a time
+// in simd128 lanes), at most as many runs as the server takes by default.
+const LOCAL_MAX_SWEEP_STEPS = 4 * LOCAL_MAX_STEPS;
+const LOCAL_MAX_SWEEP_RUNS = 100;
 // K_D of a user's URDF arm, per joint, until the user sets it [N m s/rad].
 const DEFAULT_CUSTOM_KD = 5;
 
@@ -29,6 +33,7 @@ let worker = null;         // the simulation Web Worker (kept between runs)
 let busy = false;          // a local run is in progress
 let runId = 0;
 let runScenarioText = null; // the scenario of the local run in progress
+let runIsSweep = false;    // the local job in progress is a sweep
 let playing = false;
 // Per arm: the URDF document picked from a file (or found in the scenario), its link tree
 // and what the page says about the arm's defaults.
@@ -1149,6 +1154,8 @@ function stopWorker() {
   if (worker) worker.terminate();
   worker = null;
   busy = false;
+  runIsSweep = false;
+  $('run-sweep-local').disabled = false;
   $('cancel').disabled = true;
   check();
 }
@@ -1164,6 +1171,13 @@ function onWorkerMessage(e) {
   busy = false;
   $('cancel').disabled = true;
   check();
+  if (runIsSweep) {
+    runIsSweep = false;
+    $('run-sweep-local').disabled = false;
+    if (m.sweepResult) showSweep(JSON.parse(m.sweepResult), `Browser sweep done in ${(m.wallMs / 1000).toFixed(2)} s`);
+    else showSweepProblems(sweepError(m.error), 'Browser sweep failed');
+    return;
+  }
   if (m.result) {
     showResult(m.result, 'local', `${(m.wallMs / 1000).toFixed(2)} s of simulation`, runScenarioText);
     window.coopsimTiming = { simulateMs: m.wallMs, totalMs: performance.now() - runStarted };
@@ -1380,6 +1394,38 @@ function fillSweepAgainst(parameters) {
   sel.value = String(Math.min(keep, parameters.length - 1));
 }
 
+// A finished sweep's table: plotted, with `what` and its counts in the status line.
+function showSweep(table, what) {
+  window.coopsimSweep = table;
+  fillSweepAgainst(table.parameters);
+  drawSweep();
+  setStatus(`${what}: ${table.succeeded} of ${table.runs} runs succeeded.`);
+}
+
+// The objections to a sweep (the server's problem document, or the browser's) go to the
+// fields of the grid axis they name; the status line says `what` and why.
+function showSweepProblems(e, what) {
+  for (const p of e.problems || []) {
+    const m = p.field.match(/^\/sweep\/grid\/([01])\/(path|values)/);
+    if (m) showFieldError($(`sweep-${m[2]}${m[1] === '1' ? '-2' : ''}`), p.problem);
+  }
+  setStatus(`${what}: ${e.message}`);
+}
+
+// A browser sweep's error (the wasm binding's message; `{"problems": [...]}` for a sweep
+// that does not plan) as an Error with its `problems`.
+function sweepError(message) {
+  try {
+    const problems = JSON.parse(message).problems;
+    if (Array.isArray(problems)) {
+      const err = new Error(problems.map((p) => `${p.field}: ${p.problem}`).join('; '));
+      err.problems = problems;
+      return err;
+    }
+  } catch { /* a plain message */ }
+  return new Error(message);
+}
+
 async function runSweep() {
   if (!check()) return;
   const grid = sweepGrid();
@@ -1389,20 +1435,36 @@ async function runSweep() {
     const job = await submitAndFollow({ sweep: { base: { scenario }, grid }, label: 'browser sweep' });
     const r = await fetch(`v1/jobs/${job.id}/result`);
     if (!r.ok) throw new Error(await problemText(r));
-    window.coopsimSweep = JSON.parse(await r.text());
-    fillSweepAgainst(window.coopsimSweep.parameters);
-    drawSweep();
-    setStatus(`Sweep job ${job.id} done: ${window.coopsimSweep.succeeded} of ${window.coopsimSweep.runs} runs succeeded.`);
+    showSweep(JSON.parse(await r.text()), `Sweep job ${job.id} done`);
   } catch (e) {
-    // The server's objections to a grid axis go to that axis's fields.
-    for (const p of e.problems || []) {
-      const m = p.field.match(/^\/sweep\/grid\/([01])\/(path|values)/);
-      if (m) showFieldError($(`sweep-${m[2]}${m[1] === '1' ? '-2' : ''}`), p.problem);
-    }
-    setStatus(`Sweep failed: ${e.message}`);
+    showSweepProblems(e, 'Sweep failed');
   } finally {
     $('run-sweep').disabled = false;
   }
+}
+
+// A small sweep runs in the browser's worker, in SIMD batches, with the same table as
+// the server's; a larger one is left to the server.
+function runSweepLocal() {
+  if (!check() || busy) return;
+  const grid = sweepGrid();
+  if (!grid) { setStatus('The sweep is not run: see the messages at its fields.'); return; }
+  const runs = grid.reduce((n, a) => n * a.values.length, 1);
+  const steps = runs * Math.round(scenario.sim.duration / scenario.sim.dt);
+  if (runs > LOCAL_MAX_SWEEP_RUNS || steps > LOCAL_MAX_SWEEP_STEPS) {
+    setStatus(`This sweep has ${runs} runs and ${steps} steps in all (more than ${LOCAL_MAX_SWEEP_RUNS} runs or ${LOCAL_MAX_SWEEP_STEPS} steps, a few seconds in the browser): use "Run sweep on server".`);
+    return;
+  }
+  runId += 1;
+  busy = true;
+  runIsSweep = true;
+  $('run-local').disabled = true;
+  $('run-sweep-local').disabled = true;
+  $('cancel').disabled = false;
+  setProgress(0);
+  setStatus(`Running ${runs} runs in the browser…`);
+  const sweep = JSON.stringify({ sweep: { base: { scenario }, grid } });
+  ensureWorker().postMessage({ id: runId, sweep, maxRuns: LOCAL_MAX_SWEEP_RUNS });
 }
 
 // ---------- downloads ----------
@@ -1481,6 +1543,7 @@ async function main() {
   $('cancel').addEventListener('click', cancelLocal);
   $('run-server').addEventListener('click', runServer);
   $('run-sweep').addEventListener('click', runSweep);
+  $('run-sweep-local').addEventListener('click', runSweepLocal);
   $('sweep-quantity').addEventListener('change', drawSweep);
   $('sweep-against').addEventListener('change', drawSweep);
   // The sweep's fields are checked when it is submitted; typing in a field takes its message

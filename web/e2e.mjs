@@ -150,6 +150,9 @@ await context.addInitScript(() => {
 // Console errors a step provokes on purpose (a refused event stream, a 422), while it runs.
 let expectedConsoleErrors = null;
 try {
+  // Every URL requested by the page and its workers (the sweep module's is checked).
+  const requested = [];
+  context.on('request', (r) => requested.push(r.url()));
   const page = await context.newPage();
   const consoleErrors = [];
   page.on('console', (m) => {
@@ -313,6 +316,31 @@ try {
   const sweep = await page.evaluate(() => window.coopsimSweep);
   check('a server sweep completes', sweep.succeeded === 3, `${sweep.succeeded} of ${sweep.runs}`);
   check('the sweep is plotted', (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS);
+
+  // The same sweep in the browser (the sweep module, its runs in SIMD batches): the
+  // server's table, every number to NATIVE_TOL (wasm's libm, see there), every status,
+  // value and count equal. The sweep module is fetched for it, not before.
+  const moduleFetched = () => requested.some((u) => u.includes('/pkg/sweep/coopsim_sim_bg.wasm'));
+  const notBefore = !moduleFetched();
+  await page.evaluate(() => { window.coopsimSweep = null; });
+  await page.click('#run-sweep-local');
+  await page.waitForFunction(() => window.coopsimSweep || /Browser sweep failed/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
+  const localSweep = await page.evaluate(() => window.coopsimSweep);
+  const sweepDiff = localSweep ? maxDiff({ ...localSweep, wall_time_s: 0 }, { ...sweep, wall_time_s: 0 }, '', true) : [Infinity, 'no table'];
+  check('a browser sweep gives the server\'s table (every number to 1e-12 relative)', sweepDiff[0] <= NATIVE_TOL && localSweep.runs === 3,
+    `${await page.locator('#status').textContent()} largest difference ${sweepDiff[0].toExponential(2)} at ${sweepDiff[1] || '-'}`);
+  check('the sweep module is loaded for the first browser sweep, not with the page', notBefore && moduleFetched(), `fetched before: ${!notBefore}`);
+  check('the browser sweep is plotted', /Browser sweep done/.test(await page.locator('#status').textContent()) && (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS);
+  // The browser's objection to a value out of range is shown at the field, as the server's.
+  await page.fill('#sweep-values', '0, 2');
+  await page.click('#run-sweep-local');
+  await page.waitForFunction(() => /Browser sweep failed/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
+  const localObjection = await page.evaluate(() => {
+    const el = document.getElementById('sweep-values');
+    const ids = (el.getAttribute('aria-describedby') || '').split(' ').filter(Boolean);
+    return { invalid: el.getAttribute('aria-invalid'), described: ids.map((id) => document.getElementById(id)?.textContent ?? '').join(' ') };
+  });
+  check('a browser sweep\'s objection to a value is shown at the field', localObjection.invalid === 'true' && /must lie in \[0, 1\], got 2/.test(localObjection.described), JSON.stringify(localObjection));
 
   // Sweep values are validated at the field: nothing is submitted (issue 9, item 20).
   let jobPosts = 0;

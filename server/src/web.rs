@@ -24,6 +24,8 @@ pub const PAGE_FILES: &[&str] = &[
     "worker.js",
     "pkg/coopsim_sim.js",
     "pkg/coopsim_sim_bg.wasm",
+    "pkg/sweep/coopsim_sim.js",
+    "pkg/sweep/coopsim_sim_bg.wasm",
     "labs.js",
     "labs.css",
     "pkg/katex/katex.min.js",

@@ -425,6 +425,8 @@ async fn only_the_page_files_are_served_with_cache_and_csp_headers() {
         "worker.js",
         "pkg/coopsim_sim.js",
         "pkg/coopsim_sim_bg.wasm",
+        "pkg/sweep/coopsim_sim.js",
+        "pkg/sweep/coopsim_sim_bg.wasm",
         "pkg/licenses/panda.LICENSE",
     ];
     let others = [
@@ -435,6 +437,7 @@ async fn only_the_page_files_are_served_with_cache_and_csp_headers() {
         "node_modules/playwright-core/package.json",
         "pkg/coopsim_sim.d.ts",
         "pkg/package.json",
+        "pkg/sweep/coopsim_sim.d.ts",
         "pkg/licenses/other.txt",
     ];
     for f in page.iter().chain(&others) {

@@ -126,8 +126,10 @@ fn the_page_loads_exactly_the_served_files() {
             }
         }
     }
-    if !web.join("pkg/coopsim_sim.js").exists() {
-        loaded.insert("pkg/coopsim_sim_bg.wasm".into());
+    for module in ["pkg", "pkg/sweep"] {
+        if !web.join(format!("{module}/coopsim_sim.js")).exists() {
+            loaded.insert(format!("{module}/coopsim_sim_bg.wasm"));
+        }
     }
     // Neither the built page nor web/node_modules: the fonts cannot be told (their
     // copy is checked by name above).

@@ -42,8 +42,10 @@ pub mod model;
 #[cfg(any(feature = "plot", target_arch = "wasm32"))]
 pub mod plot;
 pub mod sim;
-#[cfg(target_arch = "wasm32")]
+#[cfg(all(target_arch = "wasm32", not(feature = "sweep-module")))]
 pub mod wasm;
+#[cfg(all(target_arch = "wasm32", feature = "sweep-module"))]
+pub mod wasm_sweep;
 
 pub use sim::presets;
 pub use sim::simulation::{NoObserver, Observer, RunError, Simulation, run_json};
