@@ -81,6 +81,9 @@ pub struct Limits {
     /// How long a lease lives without a heartbeat [ms]: an instance that died loses its
     /// work to the others after at most this long.
     pub lease_ms: u64,
+    /// Runs of a sweep one worker runs together in SIMD lanes (1, 2, 4 or 8; 1: every
+    /// run alone; another count is [`BATCH_LANES`]).
+    pub lanes: usize,
 }
 
 impl Default for Limits {
@@ -94,11 +97,20 @@ impl Default for Limits {
             max_run_samples: 100_000,
             max_attempts: 3,
             lease_ms: 10_000,
+            lanes: BATCH_LANES,
         }
     }
 }
 
 impl Limits {
+    /// [`Limits::lanes`] as the batch runner takes it.
+    fn lanes(&self) -> usize {
+        if [1, 2, 4, 8].contains(&self.lanes) {
+            self.lanes
+        } else {
+            BATCH_LANES
+        }
+    }
     fn lease(&self) -> i64 {
         i64::try_from(self.lease_ms.max(100)).unwrap_or(i64::MAX)
     }
@@ -992,7 +1004,7 @@ impl Manager {
         });
     }
 
-    /// A batch of a sweep's runs: `item` and up to [`BATCH_LANES`] − 1 more of the
+    /// A batch of a sweep's runs: `item` and up to [`Limits::lanes`] − 1 more of the
     /// sweep's queued runs claimed with it run together on one worker in SIMD lanes
     /// ([`coopsim_sim::sim::batch`]; each run's result is its own run's, bit for bit),
     /// and each run's row is stored as the run ends; the last row ends the job. Runs that
@@ -1032,7 +1044,7 @@ impl Manager {
                 extra: false,
             },
         )]);
-        if BATCH_LANES > 1 && !ctx.alone.load(Ordering::Relaxed) {
+        if self.limits.lanes > 1 && !ctx.alone.load(Ordering::Relaxed) {
             for r in self.claim_batch(id, live).await {
                 runs.insert(r.item.index, r);
             }
@@ -1072,11 +1084,11 @@ impl Manager {
         }
     }
 
-    /// Up to [`BATCH_LANES`] − 1 more queued runs of sweep `id`, claimed and started.
+    /// Up to [`Limits::lanes`] − 1 more queued runs of sweep `id`, claimed and started.
     async fn claim_batch(&self, id: u64, live: &Arc<LiveJob>) -> Vec<HeldRun> {
         let owner = self.instance.clone();
         let lease = self.limits.lease();
-        let max = u32::try_from(BATCH_LANES - 1).unwrap_or(0);
+        let max = u32::try_from(self.limits.lanes().saturating_sub(1)).unwrap_or(0);
         let claimed = match self
             .with_store(move |s| s.claim_more(id, &owner, now_ms(), lease, max))
             .await
@@ -1225,7 +1237,7 @@ impl Manager {
 
     /// Runs `indices` of a sweep on one simulation thread, holding `permit`: each run is
     /// built and compiled there; the ones that share the first one's model run in SIMD
-    /// lanes ([`batch::run_all`]), the others are reported [`BatchNews::Alone`]; each
+    /// lanes ([`batch::run_with_lanes`]), the others are reported [`BatchNews::Alone`]; each
     /// run is reported [`BatchNews::Ended`] as it ends, with its row's summary.
     async fn simulate_batch(
         &self,
@@ -1237,6 +1249,7 @@ impl Manager {
     ) -> Result<std::thread::Result<()>, String> {
         let metrics = self.metrics.clone();
         let max_samples = self.limits.max_run_samples;
+        let lanes = self.limits.lanes();
         self.pool
             .run(move || {
                 let _permit = permit;
@@ -1287,7 +1300,8 @@ impl Manager {
                     }
                     let batched = batch.len() > 1;
                     let mut last = Instant::now();
-                    batch::run_all(
+                    batch::run_with_lanes(
+                        lanes,
                         &mut batch.into_iter(),
                         &mut |index, t, _| {
                             if live.cancelled() {

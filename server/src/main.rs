@@ -187,6 +187,10 @@ struct ServeArgs {
     /// Simulations running at once (default: the number of cores).
     #[arg(long, env = "COOPSIM_WORKERS")]
     workers: Option<usize>,
+    /// Runs of a sweep one worker runs together in SIMD lanes: 1 (every run alone), 2,
+    /// 4 or 8 (default: one SIMD register, 2 in a default x86-64 build, 4 with AVX).
+    #[arg(long, env = "COOPSIM_LANES")]
+    lanes: Option<usize>,
     /// Queued jobs before submissions are refused with 429.
     #[arg(long, env = "COOPSIM_QUEUE_LIMIT", default_value_t = 1000)]
     queue_limit: usize,
@@ -249,6 +253,11 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
     if args.workers == Some(0) {
         return Err(bad("workers", "must be at least 1"));
     }
+    if let Some(l) = args.lanes
+        && ![1, 2, 4, 8].contains(&l)
+    {
+        return Err(bad("lanes", &format!("must be 1, 2, 4 or 8, got {l}")));
+    }
     if args.queue_limit == 0 {
         return Err(bad("queue-limit", "must be at least 1"));
     }
@@ -302,6 +311,7 @@ fn serve(args: ServeArgs) -> Result<(), Failure> {
             max_run_samples: args.max_run_samples,
             max_attempts: args.max_attempts,
             lease_ms: args.lease_ms,
+            lanes: args.lanes.unwrap_or(defaults.limits.lanes),
         },
         max_body_bytes: args.max_body_bytes,
         web_dir: args.web_dir.or(defaults.web_dir),

@@ -126,7 +126,7 @@ async fn run_lifecycle_result_equals_cli_bit_for_bit() {
 /// job's table equals, number for number, the table of every run alone (`coopsim sweep
 /// --lanes 1`), and the metrics count the runs that ran batched. A sweep of the true
 /// object mass (runs that cannot share lanes) runs each run alone on either worker; the
-/// runs a batch gave back are not counted as attempts.
+/// runs a batch gave back are not counted as attempts. `--lanes 1` batches nothing.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn workers_run_sweeps_in_batches_equal_to_every_run_alone() {
     use coopsim_sim::sim::batch::BATCH_LANES;
@@ -165,6 +165,17 @@ async fn workers_run_sweeps_in_batches_equal_to_every_run_alone() {
         );
         assert_eq!(s.metric("coopsim_leases_held").await, 0.0);
     }
+    s.stop().await;
+    // Batches off (`--lanes 1`): every run alone, the same table.
+    let mut alone_limits = limits(1);
+    alone_limits.lanes = 1;
+    let mut s = start(&dir.path().join("db1"), alone_limits).await;
+    let id = s.submit(&shared).await;
+    assert_eq!(s.wait_terminal(id).await["status"], "succeeded");
+    let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
+    table.as_object_mut().unwrap().remove("wall_time_s");
+    assert_eq!(table, cli_sweep_alone(&shared));
+    assert_eq!(s.metric("coopsim_batched_runs_total").await, 0.0);
     s.stop().await;
     // Two workers: each takes runs of the mass sweep and gives back what it cannot batch.
     let mut s = start(&dir.path().join("db2"), limits(2)).await;

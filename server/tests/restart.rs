@@ -166,6 +166,12 @@ async fn a_job_killed_with_the_server_max_attempts_times_is_given_up() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--max-attempts: must be at least 1"));
+    let out = Command::new(env!("CARGO_BIN_EXE_coopsim"))
+        .args(["serve", "--lanes", "3"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--lanes: must be 1, 2, 4 or 8, got 3"));
 }
 
 /// Item 2: a sweep writes each run's row to the store as it finishes; killed midway,

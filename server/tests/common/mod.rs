@@ -33,6 +33,7 @@ pub fn limits(workers: usize) -> Limits {
         max_run_samples: 100_000,
         max_attempts: 3,
         lease_ms: 10_000,
+        lanes: coopsim_sim::sim::batch::BATCH_LANES,
     }
 }
 
