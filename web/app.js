@@ -1174,8 +1174,13 @@ function onWorkerMessage(e) {
   if (runIsSweep) {
     runIsSweep = false;
     $('run-sweep-local').disabled = false;
-    if (m.sweepResult) showSweep(JSON.parse(m.sweepResult), `Browser sweep done in ${(m.wallMs / 1000).toFixed(2)} s`);
-    else showSweepProblems(sweepError(m.error), 'Browser sweep failed');
+    if (m.sweepResult) {
+      showSweep(JSON.parse(m.sweepResult), `Browser sweep done in ${(m.wallMs / 1000).toFixed(2)} s`);
+    } else {
+      // A fresh worker for what follows (an error may have been a trap in the module).
+      stopWorker();
+      showSweepProblems(sweepError(m.error), 'Browser sweep failed');
+    }
     return;
   }
   if (m.result) {
@@ -1450,8 +1455,16 @@ function runSweepLocal() {
   const grid = sweepGrid();
   if (!grid) { setStatus('The sweep is not run: see the messages at its fields.'); return; }
   const runs = grid.reduce((n, a) => n * a.values.length, 1);
-  const steps = runs * Math.round(scenario.sim.duration / scenario.sim.dt);
-  if (runs > LOCAL_MAX_SWEEP_RUNS || steps > LOCAL_MAX_SWEEP_STEPS) {
+  // At most the longest duration over the smallest step, when an axis sweeps them.
+  const axis = (path, fallback, pick) => {
+    const a = grid.find((g) => g.path === path);
+    return a ? pick(...a.values) : fallback;
+  };
+  const duration = axis('/sim/duration', scenario.sim.duration, Math.max);
+  const dt = axis('/sim/dt', scenario.sim.dt, Math.min);
+  const steps = runs * Math.round(duration / dt);
+  // (A step of zero or less is left to the planner, which names its field.)
+  if (runs > LOCAL_MAX_SWEEP_RUNS || (dt > 0 && steps > LOCAL_MAX_SWEEP_STEPS)) {
     setStatus(`This sweep has ${runs} runs and ${steps} steps in all (more than ${LOCAL_MAX_SWEEP_RUNS} runs or ${LOCAL_MAX_SWEEP_STEPS} steps, a few seconds in the browser): use "Run sweep on server".`);
     return;
   }

@@ -16,6 +16,9 @@ let sweepModule = null;
 const loadSweepModule = () => (sweepModule ??= import('./pkg/sweep/coopsim_sim.js').then(async (m) => {
   await m.default();
   return m;
+}).catch((err) => {
+  sweepModule = null; // a failed download is tried again at the next sweep
+  throw err;
 }));
 
 self.onmessage = async (e) => {

@@ -161,14 +161,34 @@ struct SweepCtx {
     all: f64,
     total: u32,
     started: Instant,
-    /// Its runs do not share their model: claimed one at a time here (no batches).
-    alone: AtomicBool,
-    /// Runs a batch gave back, compiled: a worker here that claims one again runs it
-    /// without compiling it twice.
+    /// Batches formed here (more than one run of the lead's model claimed) and batches
+    /// that found none (see [`SweepCtx::batching`]).
+    batches: Mutex<(u32, u32)>,
+    /// Runs a batch gave back, compiled (at most [`batch::LOOKAHEAD`], about 8 KB
+    /// each): a worker here that claims one again runs it without compiling it twice.
     spare: Mutex<HashMap<u32, Simulation>>,
     /// Rows stored (by every instance, as last heard from the store), and the simulated
     /// time of the runs running here.
     tracker: Mutex<(u32, HashMap<u32, f64>)>,
+}
+
+impl SweepCtx {
+    /// Whether a worker here claims more runs with its own: not once the batches that
+    /// found no run of their lead's model outnumber the ones formed by two (a sweep of
+    /// the true model, or one whose model changes from run to run: its consecutive runs
+    /// never share lanes, and each try would compile and give back a run).
+    fn batching(&self) -> bool {
+        let (formed, alone) = *lock(&self.batches);
+        alone <= formed + 1
+    }
+    fn tried_batch(&self, formed: bool) {
+        let mut g = lock(&self.batches);
+        if formed {
+            g.0 += 1;
+        } else {
+            g.1 += 1;
+        }
+    }
 }
 
 /// In-memory state of a job that has not ended and that this instance runs or follows
@@ -971,7 +991,7 @@ impl Manager {
             plan,
             total,
             started: Instant::now(),
-            alone: AtomicBool::new(false),
+            batches: Mutex::new((0, 0)),
             spare: Mutex::new(HashMap::new()),
             tracker: Mutex::new((stored, HashMap::new())),
         });
@@ -1036,6 +1056,7 @@ impl Manager {
                 .await;
             return;
         }
+        let primary = item.index;
         let mut runs = HashMap::from([(
             item.index,
             HeldRun {
@@ -1044,43 +1065,90 @@ impl Manager {
                 extra: false,
             },
         )]);
-        if self.limits.lanes > 1 && !ctx.alone.load(Ordering::Relaxed) {
+        if self.limits.lanes() > 1 && ctx.batching() {
             for r in self.claim_batch(id, live).await {
                 runs.insert(r.item.index, r);
             }
         }
-        let mut indices: Vec<u32> = runs.keys().copied().collect();
-        indices.sort_unstable();
-        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-        let simulation = self.simulate_batch(ctx.clone(), indices, permit, live.clone(), tx);
-        let news = async {
-            while let Some(n) = rx.recv().await {
-                match n {
-                    BatchNews::Alone(index) => {
-                        if let Some(run) = runs.remove(&index) {
-                            self.give_back(run, live).await;
+        // The claimed run leads (its model is the batch's), the others follow by index.
+        let mut order: Vec<u32> = runs.keys().copied().filter(|&i| i != primary).collect();
+        order.sort_unstable();
+        order.insert(0, primary);
+        let mut permit = Some(permit);
+        let mut retried = false;
+        loop {
+            let permit = match permit.take() {
+                Some(p) => p,
+                // The retry waits for a worker like any other run.
+                None => match self.permits.clone().acquire_owned().await {
+                    Ok(p) => p,
+                    Err(_) => break,
+                },
+            };
+            let (lanes, give_back) = if retried {
+                (1, false)
+            } else {
+                (self.limits.lanes(), true)
+            };
+            let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+            let simulation = self.simulate_batch(
+                ctx.clone(),
+                std::mem::take(&mut order),
+                permit,
+                live.clone(),
+                tx,
+                lanes,
+                give_back,
+            );
+            let news = async {
+                while let Some(n) = rx.recv().await {
+                    match n {
+                        BatchNews::Alone(index) => {
+                            // A run that cannot be given back (the store failed) stays
+                            // here and runs alone after the batch.
+                            if let Some(run) = runs.remove(&index)
+                                && let Err(run) = self.give_back(run, live).await
+                            {
+                                runs.insert(index, run);
+                            }
                         }
-                    }
-                    BatchNews::Ended(index, out) => {
-                        if let Some(run) = runs.remove(&index) {
-                            self.sweep_run_ended(run, &ctx, live, *out).await;
+                        BatchNews::Ended(index, out) => {
+                            if let Some(run) = runs.remove(&index) {
+                                self.sweep_run_ended(run, &ctx, live, *out).await;
+                            }
                         }
                     }
                 }
+            };
+            let (ran, ()) = tokio::join!(simulation, news);
+            if runs.is_empty() {
+                break;
             }
-        };
-        let (ran, ()) = tokio::join!(simulation, news);
-        // Runs the simulation thread did not report (it died): their rows say why.
-        let why = match ran {
-            Ok(Ok(())) => "the batch ended without its result".to_string(),
-            Ok(Err(p)) => format!("the simulation panicked: {}", panic_message(p)),
-            Err(e) => format!("worker failed: {e}"),
-        };
-        let mut left: Vec<HeldRun> = runs.into_values().collect();
-        left.sort_unstable_by_key(|r| r.item.index);
-        for run in left {
-            let out = RunOutcome::Failed(internal(why.clone()));
-            self.sweep_run_ended(run, &ctx, live, out).await;
+            // Runs not reported (a panic took the batch down) or kept after a failed
+            // give-back: once more, each alone; then a run that fails so has its row say
+            // why (a cancelled job's runs end cancelled, or go back at a shutdown).
+            let why = match ran {
+                Ok(Ok(())) => "the batch ended without its result".to_string(),
+                Ok(Err(p)) => format!("the simulation panicked: {}", panic_message(p)),
+                Err(e) => format!("worker failed: {e}"),
+            };
+            if retried || live.cancelled() {
+                let mut left: Vec<HeldRun> = std::mem::take(&mut runs).into_values().collect();
+                left.sort_unstable_by_key(|r| r.item.index);
+                for run in left {
+                    let out = if live.cancelled() {
+                        RunOutcome::Cancelled
+                    } else {
+                        RunOutcome::Failed(internal(why.clone()))
+                    };
+                    self.sweep_run_ended(run, &ctx, live, out).await;
+                }
+                break;
+            }
+            tracing::warn!(job = id, runs = runs.len(), reason = %why, "runs of a batch run again, each alone");
+            retried = true;
+            order = runs.keys().copied().collect();
+            order.sort_unstable();
         }
     }
 
@@ -1125,7 +1193,9 @@ impl Manager {
                     continue;
                 }
                 Ok(Started::GaveUp(rec)) => {
+                    // The job has ended failed: the batch stops at once.
                     tracing::warn!(job = id, attempts = rec.attempts, "job given up");
+                    live.stop(CANCEL_USER);
                     self.end_job(rec);
                 }
                 Ok(Started::NotQueued) => {}
@@ -1140,18 +1210,21 @@ impl Manager {
     }
 
     /// Gives a run of a batch that cannot share its lanes back to the queue, as if it
-    /// had not been claimed, and wakes a worker for it.
-    async fn give_back(&self, run: HeldRun, live: &Arc<LiveJob>) {
+    /// had not been claimed, and wakes a worker for it; the run back when the store
+    /// fails (this instance's heartbeat would renew its lease for ever).
+    async fn give_back(&self, run: HeldRun, live: &Arc<LiveJob>) -> Result<(), HeldRun> {
         let item = run.item;
         let owner = self.instance.clone();
         if let Err(e) = self
             .with_store(move |store| store.unclaim(&item, &owner))
             .await
         {
-            tracing::error!(job = item.job, run = item.index, error = %e, "cannot give a run back; it is taken over when its lease expires");
+            tracing::warn!(job = item.job, run = item.index, error = %e, "cannot give a run back; it runs here alone");
+            return Err(run);
         }
         self.run_left(&run, live);
         self.wake.notify_one();
+        Ok(())
     }
 
     /// A run of a batch this worker no longer holds (the batch's first run is held
@@ -1239,6 +1312,7 @@ impl Manager {
     /// built and compiled there; the ones that share the first one's model run in SIMD
     /// lanes ([`batch::run_with_lanes`]), the others are reported [`BatchNews::Alone`]; each
     /// run is reported [`BatchNews::Ended`] as it ends, with its row's summary.
+    #[allow(clippy::too_many_arguments)]
     async fn simulate_batch(
         &self,
         ctx: Arc<SweepCtx>,
@@ -1246,10 +1320,11 @@ impl Manager {
         permit: OwnedSemaphorePermit,
         live: Arc<LiveJob>,
         tx: tokio::sync::mpsc::UnboundedSender<BatchNews>,
+        lanes: usize,
+        give_back: bool,
     ) -> Result<std::thread::Result<()>, String> {
         let metrics = self.metrics.clone();
         let max_samples = self.limits.max_run_samples;
-        let lanes = self.limits.lanes();
         self.pool
             .run(move || {
                 let _permit = permit;
@@ -1276,29 +1351,28 @@ impl Manager {
                             }
                         }
                     }
-                    // The first run's model is the batch's; the others go back.
+                    // The first run's model is the batch's; the others go back (or, on
+                    // a retry, run here too).
                     let mut batch = Vec::with_capacity(sims.len());
-                    let mut extras = 0;
+                    let mut others = 0;
                     for (index, sim) in sims {
                         match batch.first() {
-                            None => batch.push((index, sim)),
-                            Some((_, lead)) => {
-                                extras += 1;
-                                if batch::batchable(lead, &sim) {
-                                    batch.push((index, sim));
-                                } else {
-                                    lock(&ctx.spare).insert(index as u32, sim);
-                                    send(BatchNews::Alone(index as u32));
+                            Some((_, lead)) if give_back && !batch::batchable(lead, &sim) => {
+                                others += 1;
+                                let mut spare = lock(&ctx.spare);
+                                if spare.len() < batch::LOOKAHEAD {
+                                    spare.insert(index as u32, sim);
                                 }
+                                drop(spare);
+                                send(BatchNews::Alone(index as u32));
                             }
+                            _ => batch.push((index, sim)),
                         }
                     }
-                    if extras > 0 && batch.len() == 1 {
-                        // The sweep's runs do not share their model (a mass sweep):
-                        // its later runs here are claimed one at a time.
-                        ctx.alone.store(true, Ordering::Relaxed);
+                    if give_back && batch.len() + others > 1 {
+                        ctx.tried_batch(batch.len() > 1);
                     }
-                    let batched = batch.len() > 1;
+                    let batched = lanes > 1 && batch.len() > 1;
                     let mut last = Instant::now();
                     batch::run_with_lanes(
                         lanes,

@@ -166,6 +166,29 @@ async fn workers_run_sweeps_in_batches_equal_to_every_run_alone() {
         assert_eq!(s.metric("coopsim_leases_held").await, 0.0);
     }
     s.stop().await;
+    // A model that changes every third run, two lanes: (0, 1) batch, 3 does not join 2
+    // (given back) but batches with 4, 5 is last and alone; the one try that found no
+    // run of its model does not stop the batching.
+    let mixed = json!({"sweep": {
+        "base": {"preset": "inconsistent_pd", "overrides": {"/sim/duration": 0.3}},
+        "grid": [{"path": "/object/mass", "values": [2.0, 3.0]},
+                 {"path": "/controller/kp_ori", "values": [60.0, 90.0, 120.0]}]
+    }});
+    let mut two = limits(1);
+    two.lanes = 2;
+    let mut s = start(&dir.path().join("db3"), two).await;
+    let id = s.submit(&mixed).await;
+    let job = s.wait_terminal(id).await;
+    assert_eq!(
+        (&job["status"], &job["attempts"]),
+        (&json!("succeeded"), &json!(1)),
+        "{job}"
+    );
+    let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
+    table.as_object_mut().unwrap().remove("wall_time_s");
+    assert_eq!(table, cli_sweep_alone(&mixed));
+    assert_eq!(s.metric("coopsim_batched_runs_total").await, 4.0);
+    s.stop().await;
     // Batches off (`--lanes 1`): every run alone, the same table.
     let mut alone_limits = limits(1);
     alone_limits.lanes = 1;

@@ -231,3 +231,32 @@ async fn listed_origins_get_cors_and_may_change_jobs() {
     }
     s.stop().await;
 }
+
+/// A batch that cannot give back the runs that do not share its lanes (the store
+/// refuses the give-back) runs them itself, each alone, after the batch: the sweep ends
+/// with every row, the table of every run alone. (They stayed leased by this instance,
+/// whose heartbeat renewed the lease for ever, and the sweep never ended.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn runs_a_batch_cannot_give_back_run_here_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut two = limits(1);
+    two.lanes = 2;
+    let (mut s, store) = start_flaky(&dir.path().join("db"), two).await;
+    store.unclaim.store(true, SeqCst);
+    let body = json!({"sweep": {
+        "base": {"preset": "inconsistent_pd", "overrides": {"/sim/duration": 0.3}},
+        "grid": [{"path": "/object/mass", "values": [2.0, 2.5, 3.0, 3.5]}]
+    }});
+    let id = s.submit(&body).await;
+    let job = s.wait_terminal(id).await;
+    assert_eq!(
+        (&job["status"], &job["attempts"]),
+        (&json!("succeeded"), &json!(1)),
+        "{job}"
+    );
+    let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
+    table.as_object_mut().unwrap().remove("wall_time_s");
+    assert_eq!(table, cli_sweep_alone(&body));
+    assert_eq!(s.metric("coopsim_leases_held").await, 0.0);
+    s.stop().await;
+}

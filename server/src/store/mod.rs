@@ -248,9 +248,11 @@ pub trait JobStore: Send + Sync + 'static {
         lease_ms: i64,
         max: u32,
     ) -> StoreResult<Vec<Claimed>>;
-    /// Undoes a claim that was not started ([`JobStore::start`] was not called on it):
-    /// the item is `queued` again and its claim is not counted as a start (a batch
-    /// gives back the runs that cannot share its lanes).
+    /// Undoes the claim of an item whose run did not begin (a batch gives back the runs
+    /// that cannot share its lanes): the item is `queued` again and its claim is not
+    /// counted as a start. The job is left as it is: it is `running` (the batch's own
+    /// run holds it), and its attempts, the most of its items' starts, may already count
+    /// the claim undone (they count it again when the item runs).
     fn unclaim(&self, item: &Claimed, owner: &str) -> StoreResult<()>;
     /// After a claim: the job `queued | running -> running` (attempts: the most of its
     /// items) while the item has been started at most `max_attempts` times; else the

@@ -16,6 +16,8 @@ pub struct Flaky {
     pub start: AtomicBool,
     /// `finish` with a result fails (a result larger than the store takes).
     pub results: AtomicBool,
+    /// `unclaim` fails (a batch cannot give a run back).
+    pub unclaim: AtomicBool,
     /// Every write fails.
     pub writes: AtomicBool,
     /// Every call fails.
@@ -28,6 +30,7 @@ impl Flaky {
             inner: SqliteStore::open(path).unwrap(),
             start: AtomicBool::new(false),
             results: AtomicBool::new(false),
+            unclaim: AtomicBool::new(false),
             writes: AtomicBool::new(false),
             all: AtomicBool::new(false),
         })
@@ -76,6 +79,9 @@ impl JobStore for Flaky {
     }
     fn unclaim(&self, item: &Claimed, owner: &str) -> StoreResult<()> {
         self.check(true)?;
+        if self.unclaim.load(SeqCst) {
+            return Err(StoreError("database is locked (test)".into()));
+        }
         self.inner.unclaim(item, owner)
     }
     fn start(&self, item: &Claimed, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {
