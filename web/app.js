@@ -792,6 +792,7 @@ function check() {
   const steps = Math.round(scenario.sim.duration / scenario.sim.dt);
   const tooLong = steps > LOCAL_MAX_STEPS;
   $('run-local').disabled = errors.length > 0 || tooLong || busy;
+  $('run-sweep-local').disabled = errors.length > 0 || busy;
   $('run-server').disabled = errors.length > 0;
   $('run-local').title = tooLong ? `${steps} steps is more than a browser run should take (${LOCAL_MAX_STEPS}): run it on the server` : '';
   if (tooLong && errors.length === 0) setStatus(`This run has ${steps} steps (more than ${LOCAL_MAX_STEPS}, about a second in the browser): use "Run on server".`);
@@ -1155,7 +1156,6 @@ function stopWorker() {
   worker = null;
   busy = false;
   runIsSweep = false;
-  $('run-sweep-local').disabled = false;
   $('cancel').disabled = true;
   check();
 }
@@ -1173,7 +1173,6 @@ function onWorkerMessage(e) {
   check();
   if (runIsSweep) {
     runIsSweep = false;
-    $('run-sweep-local').disabled = false;
     if (m.sweepResult) {
       showSweep(JSON.parse(m.sweepResult), `Browser sweep done in ${(m.wallMs / 1000).toFixed(2)} s`);
     } else {
