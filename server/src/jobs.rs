@@ -27,7 +27,10 @@
 //! instance (phase `resolving`), compiles each run right before it runs, keeps only the
 //! row each run contributes and writes it to the store as it finishes
 //! ([`JobStore::put_sweep_row`], once per run); the instance that stores the last row
-//! assembles the table from the stored rows and ends the job.
+//! assembles the table from the stored rows and ends the job. A worker runs up to
+//! `lanes` ([`Limits`]) runs of a sweep together in SIMD lanes ([`coopsim_sim::sim::batch`]):
+//! with the run it claimed it claims more of the sweep's ([`JobStore::claim_more`]) and
+//! gives back at once those of another model ([`JobStore::unclaim`]).
 
 mod class;
 
@@ -71,8 +74,8 @@ pub struct Limits {
     /// Stored jobs; beyond it the oldest finished ones are pruned.
     pub max_stored_jobs: u64,
     /// Recorded samples of one run (a run's result is stored whole, about 1.5 KB of
-    /// JSON per sample; a sweep's runs are held in memory one per worker): checked at
-    /// submission and again by the worker.
+    /// JSON per sample; a sweep's runs are held in memory one per batch lane of each
+    /// worker): checked at submission and again by the worker.
     pub max_run_samples: u64,
     /// Starts of one work item: a job whose every attempt was cut short (a crash or a
     /// lost lease; a graceful shutdown gives its work back uncharged) ends `failed`
