@@ -149,12 +149,9 @@ async fn workers_run_sweeps_in_batches_equal_to_every_run_alone() {
         (&mass, 0.0),
     ] {
         let before = s.metric("coopsim_batched_runs_total").await;
-        let id = s.submit(body).await;
-        let job = s.wait_terminal(id).await;
+        let (job, table) = s.finished_sweep(body).await;
         assert_eq!(job["status"], "succeeded", "{job}");
         assert_eq!(job["attempts"], 1, "{job}");
-        let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
-        table.as_object_mut().unwrap().remove("wall_time_s");
         let alone = cli_sweep_alone(body);
         assert_eq!(alone["succeeded"], alone["runs"], "{alone}");
         assert_eq!(table, alone);
@@ -177,15 +174,12 @@ async fn workers_run_sweeps_in_batches_equal_to_every_run_alone() {
     let mut two = limits(1);
     two.lanes = 2;
     let mut s = start(&dir.path().join("db3"), two).await;
-    let id = s.submit(&mixed).await;
-    let job = s.wait_terminal(id).await;
+    let (job, table) = s.finished_sweep(&mixed).await;
     assert_eq!(
         (&job["status"], &job["attempts"]),
         (&json!("succeeded"), &json!(1)),
         "{job}"
     );
-    let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
-    table.as_object_mut().unwrap().remove("wall_time_s");
     assert_eq!(table, cli_sweep_alone(&mixed));
     assert_eq!(s.metric("coopsim_batched_runs_total").await, 4.0);
     s.stop().await;
@@ -193,24 +187,19 @@ async fn workers_run_sweeps_in_batches_equal_to_every_run_alone() {
     let mut alone_limits = limits(1);
     alone_limits.lanes = 1;
     let mut s = start(&dir.path().join("db1"), alone_limits).await;
-    let id = s.submit(&shared).await;
-    assert_eq!(s.wait_terminal(id).await["status"], "succeeded");
-    let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
-    table.as_object_mut().unwrap().remove("wall_time_s");
+    let (job, table) = s.finished_sweep(&shared).await;
+    assert_eq!(job["status"], "succeeded");
     assert_eq!(table, cli_sweep_alone(&shared));
     assert_eq!(s.metric("coopsim_batched_runs_total").await, 0.0);
     s.stop().await;
     // Two workers: each takes runs of the mass sweep and gives back what it cannot batch.
     let mut s = start(&dir.path().join("db2"), limits(2)).await;
-    let id = s.submit(&mass).await;
-    let job = s.wait_terminal(id).await;
+    let (job, table) = s.finished_sweep(&mass).await;
     assert_eq!(
         (&job["status"], &job["attempts"]),
         (&json!("succeeded"), &json!(1)),
         "{job}"
     );
-    let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
-    table.as_object_mut().unwrap().remove("wall_time_s");
     assert_eq!(table, cli_sweep_alone(&mass));
     assert_eq!(s.metric("coopsim_batched_runs_total").await, 0.0);
     s.stop().await;

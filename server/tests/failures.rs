@@ -247,15 +247,12 @@ async fn runs_a_batch_cannot_give_back_run_here_alone() {
         "base": {"preset": "inconsistent_pd", "overrides": {"/sim/duration": 0.3}},
         "grid": [{"path": "/object/mass", "values": [2.0, 2.5, 3.0, 3.5]}]
     }});
-    let id = s.submit(&body).await;
-    let job = s.wait_terminal(id).await;
+    let (job, table) = s.finished_sweep(&body).await;
     assert_eq!(
         (&job["status"], &job["attempts"]),
         (&json!("succeeded"), &json!(1)),
         "{job}"
     );
-    let (_, mut table) = s.get(&format!("/v1/jobs/{id}/result")).await;
-    table.as_object_mut().unwrap().remove("wall_time_s");
     assert_eq!(table, cli_sweep_alone(&body));
     assert_eq!(s.metric("coopsim_leases_held").await, 0.0);
     s.stop().await;

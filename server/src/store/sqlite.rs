@@ -115,6 +115,12 @@ SELECT job, idx, state FROM (
         ORDER BY w.job, w.idx LIMIT 1))
 ORDER BY job, idx LIMIT 1";
 
+/// Leases item (`?1` job, `?2` index) to `?3` until `?4`, counting the start: after
+/// [`CLAIM`] and [`CLAIM_MORE`].
+const LEASE_ITEM: &str =
+    "UPDATE work_items SET state = 'running', owner = ?3, lease_until = ?4, attempts = attempts + 1
+ WHERE job = ?1 AND idx = ?2 RETURNING attempts, released";
+
 /// [`CLAIM`] within one job (`?2`), up to `?3` items, lowest index first: the same two
 /// index-ordered searches of `work_items_open`.
 const CLAIM_MORE: &str = "
@@ -320,10 +326,7 @@ impl JobStore for SqliteStore {
             return Ok(None);
         };
         let (attempts, released): (i64, i64) = tx
-            .prepare_cached(
-                "UPDATE work_items SET state = 'running', owner = ?3, lease_until = ?4, attempts = attempts + 1
-                 WHERE job = ?1 AND idx = ?2 RETURNING attempts, released",
-            )?
+            .prepare_cached(LEASE_ITEM)?
             .query_row(params![job, index, owner, now_ms + lease_ms], |r| {
                 Ok((r.get(0)?, r.get(1)?))
             })?;
@@ -356,10 +359,7 @@ impl JobStore for SqliteStore {
         let mut claimed = Vec::with_capacity(found.len());
         for (index, state) in found {
             let (attempts, released): (i64, i64) = tx
-                .prepare_cached(
-                    "UPDATE work_items SET state = 'running', owner = ?3, lease_until = ?4, attempts = attempts + 1
-                     WHERE job = ?1 AND idx = ?2 RETURNING attempts, released",
-                )?
+                .prepare_cached(LEASE_ITEM)?
                 .query_row(params![key(job), index, owner, now_ms + lease_ms], |r| {
                     Ok((r.get(0)?, r.get(1)?))
                 })?;

@@ -175,14 +175,16 @@ pub fn deterministic(mut r: Value) -> Value {
     r
 }
 
-/// The result of the same scenario from the `coopsim run` binary.
-pub fn cli_result(scenario: &Value) -> Value {
+/// The JSON that `coopsim COMMAND FILE ARGS` writes for `doc` (written to FILE),
+/// asserting that it succeeds.
+fn cli_json(command: &str, doc: &Value, args: &[&str]) -> Value {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("s.json");
-    std::fs::write(&path, scenario.to_string()).unwrap();
+    let path = dir.path().join("input.json");
+    std::fs::write(&path, doc.to_string()).unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_coopsim"))
-        .arg("run")
+        .arg(command)
         .arg(&path)
+        .args(args)
         .output()
         .unwrap();
     assert!(
@@ -193,29 +195,32 @@ pub fn cli_result(scenario: &Value) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// The result of the same scenario from the `coopsim run` binary.
+pub fn cli_result(scenario: &Value) -> Value {
+    cli_json("run", scenario, &[])
+}
+
 /// The table of a sweep body (`{"sweep": …}`) from `coopsim sweep` with every run alone
 /// on one thread (`--lanes 1 --threads 1`), without its wall time.
 pub fn cli_sweep_alone(body: &Value) -> Value {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("sweep.json");
-    std::fs::write(&path, body.to_string()).unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_coopsim"))
-        .arg("sweep")
-        .arg(&path)
-        .args(["--lanes", "1", "--threads", "1"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let mut v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut v = cli_json("sweep", body, &["--lanes", "1", "--threads", "1"]);
     v.as_object_mut().unwrap().remove("wall_time_s");
     v
 }
 
 impl TestServer {
+    /// Submits a sweep and waits for its end: the job, and its table without the wall
+    /// time (`Null` when it has none).
+    pub async fn finished_sweep(&self, body: &Value) -> (Value, Value) {
+        let id = self.submit(body).await;
+        let job = self.wait_terminal(id).await;
+        let (_, mut table) = self.get(&format!("/v1/jobs/{id}/result")).await;
+        if let Some(t) = table.as_object_mut() {
+            t.remove("wall_time_s");
+        }
+        (job, table)
+    }
+
     /// The value of a counter or gauge on `/metrics` (0 when it is not there).
     pub async fn metric(&self, name: &str) -> f64 {
         let text = self.text("/metrics").await;
