@@ -12,6 +12,14 @@ use nalgebra::{DMatrix, DVector};
 /// Residual of the KKT equations for O(10) N wrenches and O(10) rad/s^2 accelerations.
 const KKT_TOL: f64 = 1e-10;
 
+/// Two solves with one factor differ by rounding of about cond * eps of the largest
+/// acceleration, whatever its scale: the qdd of a shifted torque is compared within this
+/// fraction of max |qdd| (on top of [`KKT_TOL`]). The general-grasp state reaches
+/// 1.1e3 rad/s^2, where the largest measured difference is 1.1e-10 (1e-13 of max |qdd|,
+/// about 475 ulp of it) with the 6 x 6 Schur complement and 4.7e-11 with the former
+/// 12 x 12 one; 1e-12 leaves a factor 10 for other arms and states.
+const SHIFT_REL_TOL: f64 = 1e-12;
+
 /// Arm `i`'s Jacobian (6 x n_i) as a dense matrix.
 fn jacobian(data: &ChainData, model: &ChainModel, i: usize) -> DMatrix<f64> {
     let n = model.arms[i].n;
@@ -138,6 +146,7 @@ fn internal_torques_shift_h_by_exactly_v_x_and_do_not_move_anything() {
             }
         });
         let base = f.solve(&data, &tau);
+        let qdd_tol = KKT_TOL + SHIFT_REL_TOL * base.qdd.amax();
         for k in 0..6 {
             let mut x = Vec6::zeros();
             x[k] = 3.0;
@@ -146,7 +155,7 @@ fn internal_torques_shift_h_by_exactly_v_x_and_do_not_move_anything() {
                 &format!("{name}: qdd, x = e_{k}"),
                 shifted.qdd.as_slice(),
                 base.qdd.as_slice(),
-                KKT_TOL,
+                qdd_tol,
                 0.0,
             );
             let dh = shifted.h - base.h;

@@ -5,21 +5,29 @@
 //! violation of the grasp therefore shows up at arm 2 as the constraint drift `c` (SPEC §5).
 //!
 //! At every evaluation joint accelerations, object acceleration and all 12 contact
-//! wrenches are solved together from the KKT system
+//! wrenches are solved together from the KKT system (SPEC §5)
 //! ```text
 //! [ M   0    J^T ] [qdd ]   [ tau - C qd - F qd - g        ]
 //! [ 0   M_o  -W  ] [vo_d] = [ -(g_o + C_o v_o)             ]
 //! [ J  -W^T  0   ] [ h  ]   [ -Jdot qd + a_c - 2w c' - w^2 c ]
 //! ```
-//! by its Schur complement on h, `A = J M^-1 J^T + W^T M_o^-1 W`: 12 x 12 for any number
-//! of joints, since each arm has 6 task-space rows (Cholesky). J is never inverted: the
-//! solve stays valid through single-arm singularities and for redundant arms.
+//! in a Schur-complement form that uses its block structure. Arm 1's grasp row is exact
+//! by construction (the object pose follows arm 1), so it eliminates the object:
+//! `vo_dot = G_1^-T (J_1 qdd_1 - gamma_1)` and, from (9), `h_1 = G_1^-1 (M_o vo_dot - b_o -
+//! G_2 h_2)`. Arm 1 then carries the object, `M_1' = M_1 + J_o^T M_o J_o` with `J_o =
+//! G_1^-T J_1`, and one grasp is left, arm 2's, with the 6 x (n_1 + n_2) constraint
+//! Jacobian `J_c = [-G_2^T J_o, J_2]`. Its Schur complement `A = J_c M'^-1 J_c^T` is 6 x 6
+//! for any number of joints (Cholesky), and h_2 solves `A h_2 = J_c M'^-1 (tau - b') -
+//! gamma_c`. J is never inverted: the solve stays valid through single-arm singularities
+//! and for redundant arms; A is singular only where both arms lose rank in a common
+//! direction. (The 12 x 12 complement on h of the whole system has the same solution;
+//! this one is smaller and its factorisation waits on 6 pivots instead of 12.)
 //!
-//! With `M_i = L_i L_i^T` and `U_i = L_i^-1 J_i^T` (forward substitution only), arm i's
-//! block is the symmetric product `J_i M_i^-1 J_i^T = U_i^T U_i`, and the joint
-//! accelerations are `qdd_i = L_i^-T (z_i - U_i h_i)` with `z_i = L_i^-1 (tau_i - b_i)`
-//! (`b_i = C qd + F qd + g`), whose `J_i M_i^-1 (tau_i - b_i) = U_i^T z_i` enters the
-//! right-hand side of the h system.
+//! With `M_i = L_i L_i^T` (arm 1's with the object) and `U_i = L_i^-1 J_ci^T` (forward
+//! substitution only), arm i's block is the symmetric product `J_ci M_i^-1 J_ci^T = U_i^T
+//! U_i`, and the joint accelerations are `qdd_i = L_i^-T (z_i - U_i h_2)` with `z_i = L_i^-1
+//! (tau_i - b_i')` (`b_i' = C qd + F qd + g`, arm 1's with the object's share), whose
+//! `J_ci M_i^-1 (tau_i - b_i') = U_i^T z_i` enters the right-hand side of the h_2 system.
 
 use crate::control::grasp::Grasp;
 use crate::dynamics::arm::*;
@@ -34,7 +42,6 @@ pub struct ObjectModel {
     pub mass: f64,
     /// Inertia about the centre of mass, object axes [kg m^2].
     pub inertia: Mat3,
-    pub inertia_inv: Mat3,
 }
 
 /// Constraint stabilisation settings.
@@ -278,19 +285,29 @@ pub enum SingularChain {
 }
 
 /// The factorised KKT system at one state; solving it for several torques is cheap.
+///
+/// Arm 1 carries the object (its grasp is exact by construction, SPEC §5), so what is
+/// factorised is arm 1 with the object, `M_1' = M_1 + J_o^T M_o J_o`, arm 2's `M_2`, and the
+/// 6 x 6 Schur complement `J_c M^-1 J_c^T` of the one remaining grasp, arm 2's (see
+/// [`ChainFactor::update`]); `h_1` follows from the object's equation of motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ChainFactor<T = f64> {
+    /// `M_1'` (arm 1 with the object) and `M_2`, `M_i = L_i L_i^T`.
     chol_m: [Cholesky<MAX_JOINTS, T>; 2],
-    /// `U_i = L_i^-1 J_i^T` (n_i x 6), `M_i = L_i L_i^T`.
+    /// `U_i = L_i^-1 J_ci^T` (n_i x 6), `J_c = [J_c1, J_c2] = [-G_2^T G_1^-T J_1, J_2]`.
     l_inv_jt: [JacT<T>; 2],
-    chol_a: Cholesky<12, T>,
-    /// `-W^T M_o^-1 (g_o + C_o v_o) ... ` part of the right-hand side independent of tau.
-    rhs_const: Vec12<T>,
-    /// `M_o^-1 b_o` with `b_o = -(g_o + C_o v_o)`.
-    mo_inv_bo: Vec6<T>,
-    mo_inv_lin: f64,
-    mo_inv_ang: Mat3<T>,
-    /// `F qd + C qd + g` per arm.
+    /// `J_c M^-1 J_c^T` (6 x 6).
+    chol_a: Cholesky<6, T>,
+    /// `-gamma_c`: the part of the right-hand side of the h_2 system independent of tau.
+    rhs_const: Vec6<T>,
+    /// `gamma_1 = -Jdot_1 qd_1 + [w x (w x r_1); 0]`.
+    gamma1: Vec6<T>,
+    /// `b_o = -(g_o + C_o v_o)`.
+    b_o: Vec6<T>,
+    /// The object's inertia in world axes and its mass: `M_o = diag(m I, I_w)`.
+    inertia_w: Mat3<T>,
+    object_mass: f64,
+    /// `b_i' + F qd_i` per arm (`b_i' = C qd + g`, arm 1's with the object's share).
     passive: [JVec<T>; 2],
     /// Lanes whose factorisation failed (bit k: lane k), and why.
     faults: u32,
@@ -303,10 +320,11 @@ impl<T: Real> Default for ChainFactor<T> {
             chol_m: [Cholesky::default(); 2],
             l_inv_jt: [JacT::zeroed(); 2],
             chol_a: Cholesky::default(),
-            rhs_const: Vec12::zeroed(),
-            mo_inv_bo: Vec6::zeroed(),
-            mo_inv_lin: 0.0,
-            mo_inv_ang: Mat3::zeroed(),
+            rhs_const: Vec6::zeroed(),
+            gamma1: Vec6::zeroed(),
+            b_o: Vec6::zeroed(),
+            inertia_w: Mat3::zeroed(),
+            object_mass: 0.0,
             passive: [JVec::zeroed(); 2],
             faults: 0,
             fault_cause: [SingularChain::Constraint; MAX_LANES],
@@ -398,11 +416,47 @@ impl<T: Real> ChainFactor<T> {
     ) -> Result<(), SingularChain> {
         let n = model.n();
         self.faults = 0;
-        let mut jminv_jt = [Mat6::<T>::zeroed(); 2];
+        let obj = &model.object;
+        let inertia_w = rotate_symmetric(&data.object.rot, &T::lift(&obj.inertia));
+        let r = data.grasp.r;
+        // Object side: b_o = -(g_o + C_o v_o), g_o = [-m g; 0], C_o v_o = [0; w x (I w)].
+        let omega = ang(data.v_o);
+        let b_o = -vec6(
+            &T::lift(&(-obj.mass * model.gravity)),
+            &omega.cross(&mul3v(&inertia_w, &omega)),
+        );
+        // gamma_i = -Jdot_i qd_i + [w x (w x r_i); 0], so that J_i qdd_i = G_i^T vo_dot + gamma_i.
+        let gamma: [Vec6<T>; 2] = std::array::from_fn(|i| {
+            vec6(&omega.cross(&omega.cross(&r[i])), &Vec3::<T>::zeroed()) - data.jdot_qd[i]
+        });
+        // Arm 1 carries the object: vo_dot = G_1^-T (J_1 qdd_1 - gamma_1). The object's
+        // Newton-Euler equation then gives h_1 = G_1^-1 (M_o vo_dot - b_o - G_2 h_2), and
+        // arm 1's equation becomes M_1' qdd_1 + b_1' = tau_1 + J_o^T G_2 h_2 with J_o =
+        // G_1^-T J_1, M_1' = M_1 + J_o^T M_o J_o, b_1' = b_1 - J_o^T (M_o G_1^-T gamma_1 + b_o).
+        let e_gamma1 = data.grasp.g_inv_t(0, &gamma[0]);
+        let f_o = vec6(
+            &(lin(&e_gamma1) * T::splat(obj.mass)),
+            &mul3v(&inertia_w, &ang(&e_gamma1)),
+        ) + b_o;
+        // The remaining constraint, arm 2 on the object's grasp frame 2:
+        // J_c qdd = J_2 qdd_2 - G_2^T J_o qdd_1 = gamma_2 - G_2^T G_1^-T gamma_1 - stabilisation.
+        let mut gamma_c = gamma[1] - data.grasp.g_t(1, &e_gamma1);
+        let rate = model.stabilization.baumgarte_rate;
+        if rate > 0.0 {
+            gamma_c -= data.drift_rate * T::splat(2.0 * rate) + data.drift * T::splat(rate * rate);
+        }
+        let mut a = Mat6::<T>::zeroed();
         for i in 0..2 {
             let (mass, jac) = (&data.mass[i], &data.kin[i].jacobian);
-            let (block, factored) = with_n!(n[i], N => self.update_arm::<N>(i, mass, jac, n[i]));
-            jminv_jt[i] = block;
+            let (block, factored) = with_n!(n[i], N => {
+                if i == 0 {
+                    let (mass, jc) = carry_object::<T, N>(mass, jac, &r, obj.mass, &inertia_w, n[0]);
+                    self.update_arm::<N>(0, &mass, &jc, n[0])
+                } else {
+                    self.update_arm::<N>(1, mass, jac, n[1])
+                }
+            });
+            a += block;
             if let Err(e) = factored {
                 let chol = self.chol_m[i];
                 self.record_faults(e.lanes, |k| SingularChain::MassMatrix {
@@ -411,68 +465,19 @@ impl<T: Real> ChainFactor<T> {
                 });
             }
         }
-        let obj = &model.object;
-        let r_o = data.object.rot;
-        let mo_inv_lin = 1.0 / obj.mass;
-        let mo_inv_ang = mul3_t(&mul3(&r_o, &T::lift(&obj.inertia_inv)), &r_o);
-        let inertia_w = mul3_t(&mul3(&r_o, &T::lift(&obj.inertia)), &r_o);
-        // A = blockdiag(J_i M_i^-1 J_i^T) + W^T M_o^-1 W, with the object block written out:
-        // G_i^T M_o^-1 G_j = [[a I - S_i B S_j, -S_i B], [B S_j, B]], M_o^-1 = diag(a I, B).
-        let mut a = Mat12::<T>::zeroed();
-        let s = [skew(&data.grasp.r[0]), skew(&data.grasp.r[1])];
-        let b_s = [mul3(&mo_inv_ang, &s[0]), mul3(&mo_inv_ang, &s[1])];
-        for i in 0..2 {
-            let s_b = mul3(&s[i], &mo_inv_ang);
-            for j in 0..2 {
-                let (r, c) = (6 * i, 6 * j);
-                let top_left = diagonal3(T::splat(mo_inv_lin)) - mul3(&s[i], &b_s[j]);
-                a.fixed_view_mut::<3, 3>(r, c).copy_from(&top_left);
-                a.fixed_view_mut::<3, 3>(r, c + 3).copy_from(&(-s_b));
-                a.fixed_view_mut::<3, 3>(r + 3, c).copy_from(&b_s[j]);
-                a.fixed_view_mut::<3, 3>(r + 3, c + 3)
-                    .copy_from(&mo_inv_ang);
-            }
-        }
-        for (i, block) in jminv_jt.iter().enumerate() {
-            let mut view = a.fixed_view_mut::<6, 6>(6 * i, 6 * i);
-            view += block;
-        }
-        if let Err(e) = self.chol_a.factor_n(&a, 12) {
+        if let Err(e) = self.chol_a.factor::<6>(&a, 6) {
             self.record_faults(e.lanes, |_| SingularChain::Constraint);
         }
-        // Object side: b_o = -(g_o + C_o v_o), g_o = [-m g; 0], C_o v_o = [0; w x (I w)].
-        let omega = ang(data.v_o);
-        let b_o = -vec6(
-            &T::lift(&(-obj.mass * model.gravity)),
-            &omega.cross(&mul3v(&inertia_w, &omega)),
-        );
-        let mo_inv_bo = vec6(
-            &(lin(&b_o) * T::splat(mo_inv_lin)),
-            &mul3v(&mo_inv_ang, &ang(&b_o)),
-        );
-        // Constraint side: gamma_i = -Jdot_i qd_i + [w x (w x r_i); 0] - stabilisation.
-        let mut gamma = Vec12::<T>::zeroed();
-        for i in 0..2 {
-            let r = data.grasp.r[i];
-            let centripetal = vec6(&omega.cross(&omega.cross(&r)), &Vec3::<T>::zeroed());
-            gamma
-                .fixed_rows_mut::<6>(6 * i)
-                .copy_from(&(centripetal - data.jdot_qd[i]));
-        }
-        let rate = model.stabilization.baumgarte_rate;
-        if rate > 0.0 {
-            let stab = data.drift_rate * T::splat(2.0 * rate) + data.drift * T::splat(rate * rate);
-            let mut g2 = gamma.fixed_rows_mut::<6>(6);
-            g2 -= stab;
-        }
-        self.rhs_const = -data.grasp.w_t(&mo_inv_bo) - gamma;
+        self.rhs_const = -gamma_c;
         for i in 0..2 {
             let f = T::lift(&model.arms[i].friction).component_mul(&model.part(qd, i));
             self.passive[i] = data.bias[i] + f;
         }
-        self.mo_inv_bo = mo_inv_bo;
-        self.mo_inv_lin = mo_inv_lin;
-        self.mo_inv_ang = mo_inv_ang;
+        self.passive[0] -= jac_t_mul(&data.kin[0].jacobian, &data.grasp.g_inv(0, &f_o), n[0]);
+        self.gamma1 = gamma[0];
+        self.b_o = b_o;
+        self.inertia_w = inertia_w;
+        self.object_mass = obj.mass;
         match self.fault(self.faults.trailing_zeros() as usize) {
             Some(cause) => Err(cause),
             None => Ok(()),
@@ -502,15 +507,17 @@ impl<T: Real> ChainFactor<T> {
     }
 
     /// Arm `i`'s blocks of the factorisation, with its size `N` fixed at compile time (see
-    /// [`with_n`]): `M_i = L_i L_i^T`, `U_i = L_i^-1 J_i^T` (column by column; a column of
-    /// `J_i^T` is a row of `J_i`), and the returned `J_i M_i^-1 J_i^T = U_i^T U_i`, with
-    /// the factorisation's outcome (a failed lane's blocks are meaningless, never used).
+    /// [`with_n`]): `M_i = L_i L_i^T`, `U_i = L_i^-1 J_ci^T` (column by column; a column of
+    /// `J_ci^T` is a row of the arm's constraint Jacobian `J_ci`), and the returned
+    /// `J_ci M_i^-1 J_ci^T = U_i^T U_i`, with the factorisation's outcome (a failed lane's
+    /// blocks are meaningless, never used). For arm 1, `M_i` and `J_ci` are those of
+    /// [`carry_object`].
     #[inline(always)]
     fn update_arm<const N: usize>(
         &mut self,
         i: usize,
         mass: &JMat<T>,
-        jac: &Jac<T>,
+        jc: &Jac<T>,
         n: usize,
     ) -> (Mat6<T>, Result<(), NotPositiveDefinite>) {
         let n = size::<N>(n);
@@ -520,7 +527,7 @@ impl<T: Real> ChainFactor<T> {
         for c in 0..6 {
             let mut col = u.column_mut(c);
             for r in 0..n {
-                col[r] = jac[(c, r)];
+                col[r] = jc[(c, r)];
             }
             chol.forward::<N>(column_array(u, c));
         }
@@ -542,37 +549,82 @@ impl<T: Real> ChainFactor<T> {
         let mut rhs = self.rhs_const;
         for i in 0..2 {
             let n = data.n[i];
-            let jy = with_n!(n, N => {
-                // z_i = L_i^-1 (tau_i - F qd - C qd - g), and
-                // U_i^T z_i = J_i M_i^-1 (tau_i - F qd - C qd - g) into the right-hand side.
+            rhs += with_n!(n, N => {
+                // z_i = L_i^-1 (tau_i - b_i'), and
+                // U_i^T z_i = J_ci M_i^-1 (tau_i - b_i') into the right-hand side.
                 let mut x: [T; MAX_JOINTS] = (taus[i] - self.passive[i]).into();
                 self.chol_m[i].forward::<N>(&mut x);
                 z[i] = JVec::from(x);
                 jact_t_mul_k::<T, N>(&self.l_inv_jt[i], &z[i], n)
             });
-            let mut r = rhs.fixed_rows_mut::<6>(6 * i);
-            r += jy;
         }
-        out.h = self.chol_a.solve(&rhs);
-        let hs = halves(&out.h);
-        // qdd_i = L_i^-T (z_i - U_i h_i).
+        // (J_c M^-1 J_c^T) h_2 = J_c M^-1 (tau - b') - gamma_c.
+        let h2 = self.chol_a.solve(&rhs);
+        // qdd_i = L_i^-T (z_i - U_i h_2).
         let qdd_arm: [JVec<T>; 2] = std::array::from_fn(|i| {
             let n = data.n[i];
             with_n!(n, N => {
                 let mut x: [T; MAX_JOINTS] =
-                    (z[i] - jact_mul_k::<T, N>(&self.l_inv_jt[i], &hs[i], n)).into();
+                    (z[i] - jact_mul_k::<T, N>(&self.l_inv_jt[i], &h2, n)).into();
                 self.chol_m[i].backward::<N>(&mut x);
                 JVec::from(x)
             })
         });
         out.qdd = stack_arms(&qdd_arm[0], n1, &qdd_arm[1], n2);
-        let wh = data.grasp.w(&out.h);
-        out.vo_dot = self.mo_inv_bo
-            + vec6(
-                &(lin(&wh) * T::splat(self.mo_inv_lin)),
-                &mul3v(&self.mo_inv_ang, &ang(&wh)),
-            );
+        // The object moves with arm 1, and h_1 balances what is left of its Newton-Euler
+        // equation M_o vo_dot = W h + b_o.
+        let grasp = &data.grasp;
+        let a1 = jac_mul(&data.kin[0].jacobian, &qdd_arm[0], n1) - self.gamma1;
+        out.vo_dot = grasp.g_inv_t(0, &a1);
+        let m_vo_dot = vec6(
+            &(lin(&out.vo_dot) * T::splat(self.object_mass)),
+            &mul3v(&self.inertia_w, &ang(&out.vo_dot)),
+        );
+        let h1 = grasp.g_inv(0, &(m_vo_dot - self.b_o - grasp.g(1, &h2)));
+        out.h = stack(&h1, &h2);
     }
+}
+
+/// Arm 1 carrying the object (see [`ChainFactor::update`]), size `N` fixed at compile time:
+/// `M_1' = M_1 + J_o^T M_o J_o` with the object Jacobian `J_o = G_1^-T J_1`, and arm 1's
+/// block of the constraint Jacobian, `J_c1 = -G_2^T J_o` (column k of `J_1` is `[v; w]`:
+/// `J_o` has `[v - w x r_1; w]`, `J_c1` has `-[v + w x (r_2 - r_1); w]`).
+#[inline(always)]
+fn carry_object<T: Real, const N: usize>(
+    mass: &JMat<T>,
+    jac: &Jac<T>,
+    r: &[Vec3<T>; 2],
+    object_mass: f64,
+    inertia_w: &Mat3<T>,
+    n: usize,
+) -> (JMat<T>, Jac<T>) {
+    let n = size::<N>(n);
+    let m_o = T::splat(object_mass);
+    let d = r[1] - r[0];
+    let mut j_o = Jac::<T>::zeroed();
+    let mut p = Jac::<T>::zeroed();
+    let mut jc = Jac::<T>::zeroed();
+    for k in 0..n {
+        let (v, w) = (jac.fixed_view::<3, 1>(0, k), jac.fixed_view::<3, 1>(3, k));
+        let w = Vec3::new(w[0], w[1], w[2]);
+        let v = Vec3::new(v[0], v[1], v[2]);
+        let v_o = v - w.cross(&r[0]);
+        j_o.set_column(k, &vec6(&v_o, &w));
+        p.set_column(k, &vec6(&(v_o * m_o), &mul3v(inertia_w, &w)));
+        jc.set_column(k, &(-vec6(&(v + w.cross(&d)), &w)));
+    }
+    let mut out = *mass;
+    for c in 0..n {
+        for rr in c..n {
+            let mut s = j_o[(0, rr)] * p[(0, c)];
+            for k in 1..6 {
+                s += j_o[(k, rr)] * p[(k, c)];
+            }
+            out[(rr, c)] += s;
+            out[(c, rr)] = out[(rr, c)];
+        }
+    }
+    (out, jc)
 }
 
 /// Column `c` of an n x 6 matrix as the array the Cholesky kernels work on (columns are

@@ -257,9 +257,9 @@ impl Simulation {
         let n = [built[0].model.n, built[1].model.n];
         let inertia = mat3(&s.object.inertia);
         let inertia = (inertia + inertia.transpose()) * 0.5;
-        let inertia_inv = inertia
-            .try_inverse()
-            .ok_or_else(|| FieldError::new("/object/inertia", "inertia is singular"))?;
+        if inertia.try_inverse().is_none() {
+            return Err(FieldError::new("/object/inertia", "inertia is singular").into());
+        }
         let grasps = [
             frame_from_wire(&s.object.grasps[0]),
             frame_from_wire(&s.object.grasps[1]),
@@ -310,7 +310,6 @@ impl Simulation {
             object: ObjectModel {
                 mass: s.object.mass,
                 inertia,
-                inertia_inv,
             },
             grasps,
             grasps_inv: [grasps[0].inverse(), grasps[1].inverse()],
