@@ -294,6 +294,8 @@ pub enum SingularChain {
 pub struct ChainFactor<T = f64> {
     /// `M_1'` (arm 1 with the object) and `M_2`, `M_i = L_i L_i^T`.
     chol_m: [Cholesky<MAX_JOINTS, T>; 2],
+    /// `M_1'`'s lower triangle (n_1 x n_1), as [`carry_object`] writes it.
+    mass_1: JMat<T>,
     /// `U_i = L_i^-1 J_ci^T` (n_i x 6), `J_c = [J_c1, J_c2] = [-G_2^T G_1^-T J_1, J_2]`.
     l_inv_jt: [JacT<T>; 2],
     /// `J_c M^-1 J_c^T` (6 x 6).
@@ -318,6 +320,7 @@ impl<T: Real> Default for ChainFactor<T> {
     fn default() -> Self {
         Self {
             chol_m: [Cholesky::default(); 2],
+            mass_1: JMat::zeroed(),
             l_inv_jt: [JacT::zeroed(); 2],
             chol_a: Cholesky::default(),
             rhs_const: Vec6::zeroed(),
@@ -450,10 +453,27 @@ impl<T: Real> ChainFactor<T> {
             let (mass, jac) = (&data.mass[i], &data.kin[i].jacobian);
             let (block, factored) = with_n!(n[i], N => {
                 if i == 0 {
-                    let (mass, jc) = carry_object::<T, N>(mass, jac, &r, obj.mass, &inertia_w, n[0]);
-                    self.update_arm::<N>(0, &mass, &jc, n[0])
+                    carry_object::<T, N>(
+                        mass,
+                        jac,
+                        &r,
+                        obj.mass,
+                        &inertia_w,
+                        &mut self.mass_1,
+                        &mut self.l_inv_jt[0],
+                        n[0],
+                    );
+                    let [chol, _] = &mut self.chol_m;
+                    let [u, _] = &mut self.l_inv_jt;
+                    arm_blocks::<T, N>(chol, u, &self.mass_1, n[0])
                 } else {
-                    self.update_arm::<N>(1, mass, jac, n[1])
+                    let u = &mut self.l_inv_jt[1];
+                    for c in 0..6 {
+                        for k in 0..n[1] {
+                            u[(k, c)] = jac[(c, k)];
+                        }
+                    }
+                    arm_blocks::<T, N>(&mut self.chol_m[1], u, mass, n[1])
                 }
             });
             a += block;
@@ -504,34 +524,6 @@ impl<T: Real> ChainFactor<T> {
     /// The lanes whose last factorisation failed (bit k: lane k).
     pub fn faults(&self) -> u32 {
         self.faults
-    }
-
-    /// Arm `i`'s blocks of the factorisation, with its size `N` fixed at compile time (see
-    /// [`with_n`]): `M_i = L_i L_i^T`, `U_i = L_i^-1 J_ci^T` (column by column; a column of
-    /// `J_ci^T` is a row of the arm's constraint Jacobian `J_ci`), and the returned
-    /// `J_ci M_i^-1 J_ci^T = U_i^T U_i`, with the factorisation's outcome (a failed lane's
-    /// blocks are meaningless, never used). For arm 1, `M_i` and `J_ci` are those of
-    /// [`carry_object`].
-    #[inline(always)]
-    fn update_arm<const N: usize>(
-        &mut self,
-        i: usize,
-        mass: &JMat<T>,
-        jc: &Jac<T>,
-        n: usize,
-    ) -> (Mat6<T>, Result<(), NotPositiveDefinite>) {
-        let n = size::<N>(n);
-        let chol = &mut self.chol_m[i];
-        let factored = chol.factor::<N>(mass, n);
-        let u = &mut self.l_inv_jt[i];
-        for c in 0..6 {
-            let mut col = u.column_mut(c);
-            for r in 0..n {
-                col[r] = jc[(c, r)];
-            }
-            chol.forward::<N>(column_array(u, c));
-        }
-        (jact_gram_k::<T, N>(u, n), factored)
     }
 
     /// Solves for accelerations and contact wrenches under joint torques `tau`.
@@ -585,10 +577,35 @@ impl<T: Real> ChainFactor<T> {
     }
 }
 
+/// An arm's blocks of the factorisation, with its size `N` fixed at compile time (see
+/// [`with_n`]): `M_i = L_i L_i^T` into `chol` and, in place of the `J_ci^T` that `u` holds
+/// (n_i x 6, the transposed rows of the arm's constraint Jacobian `J_ci`), `U_i = L_i^-1
+/// J_ci^T` (column by column); returns `J_ci M_i^-1 J_ci^T = U_i^T U_i` with the
+/// factorisation's outcome (a failed lane's blocks are meaningless, never used). For arm
+/// 1, `M_i` and `J_ci` are those of [`carry_object`].
+#[inline(always)]
+fn arm_blocks<T: Real, const N: usize>(
+    chol: &mut Cholesky<MAX_JOINTS, T>,
+    u: &mut JacT<T>,
+    mass: &JMat<T>,
+    n: usize,
+) -> (Mat6<T>, Result<(), NotPositiveDefinite>) {
+    let n = size::<N>(n);
+    let factored = chol.factor::<N>(mass, n);
+    for c in 0..6 {
+        chol.forward::<N>(column_array(u, c));
+    }
+    (jact_gram_k::<T, N>(u, n), factored)
+}
+
 /// Arm 1 carrying the object (see [`ChainFactor::update`]), size `N` fixed at compile time:
-/// `M_1' = M_1 + J_o^T M_o J_o` with the object Jacobian `J_o = G_1^-T J_1`, and arm 1's
-/// block of the constraint Jacobian, `J_c1 = -G_2^T J_o` (column k of `J_1` is `[v; w]`:
-/// `J_o` has `[v - w x r_1; w]`, `J_c1` has `-[v + w x (r_2 - r_1); w]`).
+/// writes the lower triangle of `M_1' = M_1 + J_o^T M_o J_o` into `m1` (n x n; nothing else
+/// of it is written or read), with the object Jacobian `J_o = G_1^-T J_1`, and the
+/// transpose of arm 1's block of the constraint Jacobian, `J_c1 = -G_2^T J_o`, into `jc_t`
+/// (n x 6). Column k of `J_1` is `[v; w]`: `J_o`'s is `[v_o; w]` with `v_o = v - w x r_1`,
+/// so `(J_o^T M_o J_o)_rc = m v_o,r . v_o,c + w_r . I_w w_c`, and `J_c1`'s is `-[v_o + w x
+/// r_2; w]`. `jc_t` holds `[v_o, I_w w]` per joint in between (no scratch to zero).
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn carry_object<T: Real, const N: usize>(
     mass: &JMat<T>,
@@ -596,35 +613,41 @@ fn carry_object<T: Real, const N: usize>(
     r: &[Vec3<T>; 2],
     object_mass: f64,
     inertia_w: &Mat3<T>,
+    m1: &mut JMat<T>,
+    jc_t: &mut JacT<T>,
     n: usize,
-) -> (JMat<T>, Jac<T>) {
+) {
     let n = size::<N>(n);
     let m_o = T::splat(object_mass);
-    let d = r[1] - r[0];
-    let mut j_o = Jac::<T>::zeroed();
-    let mut p = Jac::<T>::zeroed();
-    let mut jc = Jac::<T>::zeroed();
+    let w_of = |k: usize| Vec3::new(jac[(3, k)], jac[(4, k)], jac[(5, k)]);
     for k in 0..n {
-        let (v, w) = (jac.fixed_view::<3, 1>(0, k), jac.fixed_view::<3, 1>(3, k));
-        let w = Vec3::new(w[0], w[1], w[2]);
-        let v = Vec3::new(v[0], v[1], v[2]);
+        let (v, w) = (Vec3::new(jac[(0, k)], jac[(1, k)], jac[(2, k)]), w_of(k));
         let v_o = v - w.cross(&r[0]);
-        j_o.set_column(k, &vec6(&v_o, &w));
-        p.set_column(k, &vec6(&(v_o * m_o), &mul3v(inertia_w, &w)));
-        jc.set_column(k, &(-vec6(&(v + w.cross(&d)), &w)));
-    }
-    let mut out = *mass;
-    for c in 0..n {
-        for rr in c..n {
-            let mut s = j_o[(0, rr)] * p[(0, c)];
-            for k in 1..6 {
-                s += j_o[(k, rr)] * p[(k, c)];
-            }
-            out[(rr, c)] += s;
-            out[(c, rr)] = out[(rr, c)];
+        let iw = mul3v(inertia_w, &w);
+        for a in 0..3 {
+            jc_t[(k, a)] = v_o[a];
+            jc_t[(k, 3 + a)] = iw[a];
         }
     }
-    (out, jc)
+    for c in 0..n {
+        for rr in c..n {
+            let v = jc_t[(rr, 0)] * jc_t[(c, 0)]
+                + jc_t[(rr, 1)] * jc_t[(c, 1)]
+                + jc_t[(rr, 2)] * jc_t[(c, 2)];
+            let w = w_of(rr);
+            let iw = w[0] * jc_t[(c, 3)] + w[1] * jc_t[(c, 4)] + w[2] * jc_t[(c, 5)];
+            m1[(rr, c)] = mass[(rr, c)] + (v * m_o + iw);
+        }
+    }
+    for k in 0..n {
+        let w = w_of(k);
+        let v_o = Vec3::new(jc_t[(k, 0)], jc_t[(k, 1)], jc_t[(k, 2)]);
+        let v2 = v_o + w.cross(&r[1]);
+        for a in 0..3 {
+            jc_t[(k, a)] = -v2[a];
+            jc_t[(k, 3 + a)] = -w[a];
+        }
+    }
 }
 
 /// Column `c` of an n x 6 matrix as the array the Cholesky kernels work on (columns are
