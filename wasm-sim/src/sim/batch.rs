@@ -294,14 +294,27 @@ impl<const L: usize> Batch<L> {
             let ended = if let Some(e) = errors[k].take() {
                 Some(Err(e))
             } else {
-                let x = self.x.lane(k);
-                let eval = self.eval.lane(k);
-                let data = &self.data;
-                let drift = lane_of(&data.drift, k);
-                match slot
-                    .recorder
-                    .record(&slot.sim, slot.n, &x, &eval, &drift, &|| data.lane(k))
-                {
+                let (x, eval, data) = (&self.x, &self.eval, &self.data);
+                let sampled = slot.recorder.watch(
+                    &slot.sim,
+                    slot.n,
+                    &lane_of(&x.q, k),
+                    &lane_of(&eval.tau, k),
+                    (eval.saturated >> k) & 1 != 0,
+                    &lane_of(&data.drift, k),
+                );
+                let recorded = if sampled {
+                    slot.recorder.sample(
+                        &slot.sim,
+                        slot.n,
+                        &x.lane(k),
+                        &eval.lane(k),
+                        &data.lane(k),
+                    )
+                } else {
+                    Ok(None)
+                };
+                match recorded {
                     Err(e) => Some(Err(e)),
                     Ok(Some(result)) => {
                         let d = slot.sim.duration();

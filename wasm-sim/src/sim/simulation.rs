@@ -151,7 +151,9 @@ impl Simulation {
         loop {
             let t = n as f64 * self.dt;
             let eval = self.evaluate_at(&x, &mut cstate, t, &mut data)?;
-            if let Some(result) = recorder.record(self, n, &x, &eval, &data.drift, &|| data)? {
+            let sampled_step =
+                recorder.watch(self, n, &x.q, &eval.tau, eval.saturated != 0, &data.drift);
+            if sampled_step && let Some(result) = recorder.sample(self, n, &x, &eval, &data)? {
                 observer.progress(duration, duration);
                 return Ok(result);
             }
@@ -290,6 +292,8 @@ pub(crate) struct Recorder {
     clock: crate::sim::clock::Clock,
     series: Vec<Sample>,
     max_drift: Drift,
+    /// The drift of the last step [`Recorder::watch`] saw.
+    last_drift: Drift,
     max_tau: ChainVec,
     limits: JointLimitWatch,
     saturated_steps: u64,
@@ -305,6 +309,7 @@ impl Recorder {
             clock: crate::sim::clock::Clock::start(),
             series: Vec::with_capacity((sim.steps / sim.record_every + 2) as usize),
             max_drift: Drift::default(),
+            last_drift: Drift::default(),
             max_tau: ChainVec::zeros(),
             limits: JointLimitWatch::new(&sim.model),
             saturated_steps: 0,
@@ -315,53 +320,67 @@ impl Recorder {
         }
     }
 
-    /// Step `n`'s bookkeeping at state `x` with its evaluation (`drift`: the drift of
-    /// `data`, which is asked for only at the samples); the result at the last step.
-    pub(crate) fn record(
+    /// Step `n`'s bookkeeping that every step needs, from its joint positions `q`, torques
+    /// `tau`, whether they were saturated and the constraint drift of its state; true at
+    /// the steps that are sampled, which [`Self::sample`] is then called for (a batch
+    /// takes each lane's whole state and evaluation out of its lanes only there).
+    pub(crate) fn watch(
+        &mut self,
+        sim: &Simulation,
+        n: u64,
+        q: &ChainVec,
+        tau: &ChainVec,
+        saturated: bool,
+        drift: &Vec6,
+    ) -> bool {
+        let t = n as f64 * sim.dt;
+        let nt = sim.model.dofs();
+        self.last_drift = Drift {
+            position: lin(drift).norm(),
+            orientation: ang(drift).norm(),
+        };
+        self.max_drift.position = self.max_drift.position.max(self.last_drift.position);
+        self.max_drift.orientation = self.max_drift.orientation.max(self.last_drift.orientation);
+        for k in 0..nt {
+            self.max_tau[k] = self.max_tau[k].max(tau[k].abs());
+        }
+        self.limits.check(&sim.model, q, t);
+        if saturated {
+            self.saturated_steps += 1;
+        }
+        n.is_multiple_of(sim.record_every) || n == sim.steps
+    }
+
+    /// The sample of step `n` (after [`Self::watch`] returned true for it) at state `x`
+    /// with its evaluation and chain data; the result at the last step.
+    pub(crate) fn sample(
         &mut self,
         sim: &Simulation,
         n: u64,
         x: &State,
         eval: &Evaluation,
-        drift: &Vec6,
-        data: &dyn Fn() -> ChainData,
+        data: &ChainData,
     ) -> Result<Option<SimResult>, SimError> {
         let t = n as f64 * sim.dt;
         let nt = sim.model.dofs();
-        let drift = Drift {
-            position: lin(drift).norm(),
-            orientation: ang(drift).norm(),
-        };
-        self.max_drift.position = self.max_drift.position.max(drift.position);
-        self.max_drift.orientation = self.max_drift.orientation.max(drift.orientation);
-        for k in 0..nt {
-            self.max_tau[k] = self.max_tau[k].max(eval.tau[k].abs());
-        }
-        self.limits.check(&sim.model, &x.q, t);
-        if eval.saturated != 0 {
-            self.saturated_steps += 1;
-        }
+        let drift = self.last_drift;
         let last = n == sim.steps;
-        if !(n.is_multiple_of(sim.record_every) || last) {
-            return Ok(None);
-        }
-        let data = data();
-        let sample = sim.sample(t, x, eval, &data, drift)?;
+        let sample = sim.sample(t, x, eval, data, drift)?;
         if let Some(prev) = self.last_v {
             self.max_v_increase = self.max_v_increase.max(sample.lyapunov - prev);
         } else {
             self.lyap0 = sample.lyapunov;
-            self.energy0 = Some(sim.total_energy(x, &data));
+            self.energy0 = Some(sim.total_energy(x, data));
         }
         self.last_v = Some(sample.lyapunov);
         self.series.push(sample);
         if !last {
             return Ok(None);
         }
-        let final_state = sim.final_state(t, x, eval, &data)?;
+        let final_state = sim.final_state(t, x, eval, data)?;
         let energy = EnergyReport {
             initial_total: self.energy0.unwrap_or(0.0),
-            final_total: sim.total_energy(x, &data),
+            final_total: sim.total_energy(x, data),
             actuator_work: x.energy[0],
             damping_dissipated: x.energy[1],
             friction_dissipated: x.energy[2],
