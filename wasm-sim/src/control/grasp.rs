@@ -45,7 +45,7 @@ impl<T: Real> Grasp<T> {
     /// Lane `k`'s sticks.
     pub fn lane(&self, k: usize) -> Grasp {
         Grasp {
-            r: self.r.map(|r| lane_of(&r, k)),
+            r: self.r.each_ref().map(|r| lane_of(r, k)),
         }
     }
 

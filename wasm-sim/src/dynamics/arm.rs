@@ -48,12 +48,12 @@ impl<T: Real> ArmKinematics<T> {
     /// Lane `k`'s kinematics.
     pub fn lane(&self, k: usize) -> ArmKinematics {
         ArmKinematics {
-            frames: self.frames.map(|f| f.lane(k)),
-            point: self.point.map(|p| lane_of(&p, k)),
-            axis: self.axis.map(|p| lane_of(&p, k)),
+            frames: self.frames.each_ref().map(|f| f.lane(k)),
+            point: self.point.each_ref().map(|p| lane_of(p, k)),
+            axis: self.axis.each_ref().map(|p| lane_of(p, k)),
             tool: self.tool.lane(k),
-            com: self.com.map(|p| lane_of(&p, k)),
-            inertia: self.inertia.map(|m| lane_of(&m, k)),
+            com: self.com.each_ref().map(|p| lane_of(p, k)),
+            inertia: self.inertia.each_ref().map(|m| lane_of(m, k)),
             jacobian: lane_of(&self.jacobian, k),
         }
     }
@@ -69,8 +69,7 @@ pub fn forward_kinematics<T: Real>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmK
 #[inline(always)]
 fn fk<T: Real, const N: usize>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinematics<T>) {
     let n = size::<N>(model.n);
-    let mut x = Frame::<T>::lift(&model.base);
-    kin.frames[0] = x;
+    kin.frames[0] = Frame::<T>::lift(&model.base);
     // The sines and cosines of all joints in one pass (in SIMD lanes across the joints for
     // `f64`; N = 0, a size known only at run time, takes them joint by joint).
     let mut angle = [T::zero(); N];
@@ -78,18 +77,29 @@ fn fk<T: Real, const N: usize>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinem
     let (sin, cos) = T::sin_cos_all(&angle);
     // Joint steps written out at compile-time n (`steps`): measured to pay here, in `crba`
     // and in `rnea_k`'s inward pass, not in its outward pass (BENCHMARKS.md, issue 11).
+    // One run keeps the frame in registers from joint to joint. A frame of lanes (12
+    // vectors) is written in place from the one before it: built as a value, it went
+    // through the stack and a `memcpy` per joint.
+    let mut x = kin.frames[0];
     steps!(N, n, j => {
         let joint = &model.joints[j];
-        x = if N > 0 {
-            joint.advance_sc(&x, q[j], sin[j], cos[j])
+        if N > 0 && T::LANES > 1 {
+            let (done, rest) = kin.frames.split_at_mut(j + 1);
+            joint.advance_sc_into(&done[j], q[j], sin[j], cos[j], &mut rest[0]);
         } else {
-            joint.advance(&x, q[j])
-        };
-        kin.frames[j + 1] = x;
+            x = if N > 0 {
+                joint.advance_sc(&x, q[j], sin[j], cos[j])
+            } else {
+                joint.advance(&x, q[j])
+            };
+            kin.frames[j + 1] = x;
+        }
+        let f = if T::LANES > 1 { &kin.frames[j + 1] } else { &x };
         let body = &model.bodies[j];
-        kin.com[j] = x.transform_point(&T::lift(&body.com));
-        kin.inertia[j] = rotate_symmetric(&x.rot, &T::lift(&body.inertia));
+        kin.com[j] = f.transform_point(&T::lift(&body.com));
+        kin.inertia[j] = rotate_symmetric(&f.rot, &T::lift(&body.inertia));
     });
+    let x = if T::LANES > 1 { &kin.frames[n] } else { &x };
     kin.point[n] = x.pos;
     kin.tool = x.compose(&Frame::lift(&model.tool));
     let p = kin.tool.pos;

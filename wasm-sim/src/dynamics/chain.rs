@@ -191,17 +191,17 @@ impl<T: Real> ChainData<T> {
     /// factor is not carried over: it stays default).
     pub fn lane(&self, k: usize) -> ChainData {
         ChainData {
-            kin: self.kin.map(|a| a.lane(k)),
+            kin: self.kin.each_ref().map(|a| a.lane(k)),
             object: self.object.lane(k),
             grasp: self.grasp.lane(k),
             drift: lane_of(&self.drift, k),
-            v_ee: self.v_ee.map(|v| lane_of(&v, k)),
+            v_ee: self.v_ee.each_ref().map(|v| lane_of(v, k)),
             v_o: lane_of(&self.v_o, k),
             drift_rate: lane_of(&self.drift_rate, k),
-            mass: self.mass.map(|m| lane_of(&m, k)),
-            bias: self.bias.map(|v| lane_of(&v, k)),
-            gravity_torque: self.gravity_torque.map(|v| lane_of(&v, k)),
-            jdot_qd: self.jdot_qd.map(|v| lane_of(&v, k)),
+            mass: self.mass.each_ref().map(|m| lane_of(m, k)),
+            bias: self.bias.each_ref().map(|v| lane_of(v, k)),
+            gravity_torque: self.gravity_torque.each_ref().map(|v| lane_of(v, k)),
+            jdot_qd: self.jdot_qd.each_ref().map(|v| lane_of(v, k)),
             n: self.n,
             kkt: ChainFactor::default(),
         }

@@ -190,6 +190,16 @@ impl Joint {
     /// (forward kinematics computes those of all joints at once).
     #[inline(always)]
     pub fn advance_sc<T: Real>(&self, x: &Frame<T>, q: T, st: T, ct: T) -> Frame<T> {
+        let mut out = Frame::identity();
+        self.advance_sc_into(x, q, st, ct, &mut out);
+        out
+    }
+
+    /// [`Joint::advance_sc`] written into `out`: each joint form stores its frame there
+    /// itself, so that a frame of lanes is not built on the stack and copied (the two
+    /// forms' results met in one value did that, with a `memcpy` per joint).
+    #[inline(always)]
+    pub fn advance_sc_into<T: Real>(&self, x: &Frame<T>, q: T, st: T, ct: T, out: &mut Frame<T>) {
         match self.geometry {
             JointGeometry::Dh {
                 a,
@@ -206,12 +216,14 @@ impl Joint {
                 let t = c1 * ct - r.column(0) * st;
                 let c1 = t * ca + c2 * sa;
                 let c2 = c2 * ca - t * sa;
-                Frame {
-                    pos: x.pos + c0 * T::splat(a) + r.column(2) * d,
-                    rot: Mat3::from_columns(&[c0, c1, c2]),
-                }
+                out.pos = x.pos + c0 * T::splat(a) + r.column(2) * d;
+                out.rot = Mat3::from_columns(&[c0, c1, c2]);
             }
-            JointGeometry::AxisZ { .. } => x.compose(&self.transform_sc(q, st, ct)),
+            JointGeometry::AxisZ { .. } => {
+                let step = self.transform_sc(q, st, ct);
+                out.rot = mul3(&x.rot, &step.rot);
+                out.pos = x.pos + mul3v(&x.rot, &step.pos);
+            }
         }
     }
 }
