@@ -358,6 +358,7 @@ impl<const L: usize> Batch<L> {
         {
             self.cstate.measure(ff, &self.eval.h_int, dt, false);
         }
+        let nonfinite = next.nonfinite_lanes();
         for k in 0..L {
             let Some(slot) = &mut self.slots[k] else {
                 continue;
@@ -365,7 +366,8 @@ impl<const L: usize> Batch<L> {
             let t = slot.n as f64 * dt;
             let failed = match errors[k].take() {
                 Some(e) => Some(e),
-                None => check_finite(&next.lane(k), t).err(),
+                None if nonfinite & (1 << k) != 0 => check_finite(&next.lane(k), t).err(),
+                None => None,
             };
             if let Some(e) = failed {
                 let index = slot.index;

@@ -61,6 +61,18 @@ impl<T: Real> State<T> {
         }
     }
 
+    /// The lanes with a non-finite joint position or velocity (bit k: lane k), as
+    /// [`crate::sim::simulation::check_finite`] would find lane by lane.
+    pub fn nonfinite_lanes(&self) -> u32 {
+        let mut bits = 0;
+        for v in self.q.iter().chain(self.qd.iter()) {
+            for k in 0..T::LANES {
+                bits |= u32::from(!v.lane(k).is_finite()) << k;
+            }
+        }
+        bits
+    }
+
     /// Lane `k`.
     pub fn lane(&self, k: usize) -> State {
         State {
