@@ -185,11 +185,12 @@ fn stage_chain_factor(bencher: divan::Bencher, pair: &str) {
     bencher.bench_local(|| ChainFactor::new(&sim.model, black_box(&x.qd), &data).unwrap());
 }
 
+/// The 6 x 6 Cholesky of the closed chain's Schur complement alone.
 #[divan::bench]
-fn stage_cholesky12(bencher: divan::Bencher) {
-    let mut a = Mat12::identity() * 3.0;
-    for i in 0..12 {
-        for j in 0..12 {
+fn stage_cholesky6(bencher: divan::Bencher) {
+    let mut a = Mat6::identity() * 3.0;
+    for i in 0..6 {
+        for j in 0..6 {
             a[(i, j)] += 1.0 / (1.0 + (i + j) as f64);
         }
     }

@@ -288,8 +288,8 @@ pub enum SingularChain {
 ///
 /// Arm 1 carries the object (its grasp is exact by construction, SPEC §5), so what is
 /// factorised is arm 1 with the object, `M_1' = M_1 + J_o^T M_o J_o`, arm 2's `M_2`, and the
-/// 6 x 6 Schur complement `J_c M^-1 J_c^T` of the one remaining grasp, arm 2's (see
-/// [`ChainFactor::update`]); `h_1` follows from the object's equation of motion.
+/// 6 x 6 Schur complement `J_c M^-1 J_c^T` of the one remaining grasp, arm 2's (see the
+/// [module documentation](self)); `h_1` follows from the object's equation of motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ChainFactor<T = f64> {
     /// `M_1'` (arm 1 with the object) and `M_2`, `M_i = L_i L_i^T`.

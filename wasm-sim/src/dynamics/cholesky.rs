@@ -1,7 +1,8 @@
 //! A small dense Cholesky factorisation for the hot path: the n x n joint-space mass
-//! matrices (capacity [`crate::dynamics::spatial::MAX_JOINTS`], run-time n) and the 12 x 12
-//! Schur complement of the closed-chain KKT system. nalgebra's generic one is about three
-//! times slower at these sizes, mostly in the multi-right-hand-side solve.
+//! matrices (capacity [`crate::dynamics::spatial::MAX_JOINTS`], run-time n) and the 6 x 6
+//! Schur complement of the closed-chain KKT system ([`crate::dynamics::chain`]).
+//! nalgebra's generic one is about three times slower at these sizes, mostly in the
+//! multi-right-hand-side solve.
 //!
 //! The kernels are specialised for the common sizes through [`with_n`]. At a size fixed
 //! at compile time, the column (factor) and row (substitution) steps are written out one

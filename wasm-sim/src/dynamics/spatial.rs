@@ -82,8 +82,8 @@ pub(crate) const fn size<const N: usize>(n: usize) -> usize {
     if N == 0 { n } else { N }
 }
 
-/// The largest size whose steps [`steps`] writes out (the 12 x 12 Schur complement of
-/// the closed-chain KKT system; arms have at most [`MAX_JOINTS`]).
+/// The largest size whose steps [`steps`] writes out (arms have at most [`MAX_JOINTS`];
+/// the Cholesky kernels' own tests go to 12).
 pub(crate) const MAX_UNROLLED: usize = 12;
 
 /// Whether [`steps`] writes its steps out: natively yes (speed), in wasm32 no (size).
