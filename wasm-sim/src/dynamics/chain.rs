@@ -452,7 +452,8 @@ impl<T: Real> ChainFactor<T> {
         for i in 0..2 {
             let (mass, jac) = (&data.mass[i], &data.kin[i].jacobian);
             let (block, factored) = with_n!(n[i], N => {
-                if i == 0 {
+                // Arm i's J_ci^T into U_i's storage (and arm 1's M_1'), then its blocks.
+                let mass = if i == 0 {
                     carry_object::<T, N>(
                         mass,
                         jac,
@@ -463,9 +464,7 @@ impl<T: Real> ChainFactor<T> {
                         &mut self.l_inv_jt[0],
                         n[0],
                     );
-                    let [chol, _] = &mut self.chol_m;
-                    let [u, _] = &mut self.l_inv_jt;
-                    arm_blocks::<T, N>(chol, u, &self.mass_1, n[0])
+                    &self.mass_1
                 } else {
                     let u = &mut self.l_inv_jt[1];
                     for c in 0..6 {
@@ -473,8 +472,9 @@ impl<T: Real> ChainFactor<T> {
                             u[(k, c)] = jac[(c, k)];
                         }
                     }
-                    arm_blocks::<T, N>(&mut self.chol_m[1], u, mass, n[1])
-                }
+                    mass
+                };
+                arm_blocks::<T, N>(&mut self.chol_m[i], &mut self.l_inv_jt[i], mass, n[i])
             });
             a += block;
             if let Err(e) = factored {
