@@ -109,6 +109,18 @@ pub fn moving_state(
     coopsim_sim::dynamics::spatial::ChainVec,
 ) {
     let sim = coopsim_sim::Simulation::new(&preset(name)).expect("preset compiles");
+    let (q, qd) = moving_state_of(&sim, steps);
+    (sim, q, qd)
+}
+
+/// [`moving_state`] of a compiled simulation: its state after `steps` steps.
+pub fn moving_state_of(
+    sim: &coopsim_sim::Simulation,
+    steps: usize,
+) -> (
+    coopsim_sim::dynamics::spatial::ChainVec,
+    coopsim_sim::dynamics::spatial::ChainVec,
+) {
     let mut data = coopsim_sim::dynamics::chain::ChainData::default();
     let mut cstate = sim.initial_controller_state(&mut data);
     let mut x = sim.x0;
@@ -121,5 +133,100 @@ pub fn moving_state(
             .step(&x, &eval, &cstate, t, &mut data)
             .expect("preset steps");
     }
-    (sim, x.q, x.qd)
+    (x.q, x.qd)
 }
+
+/// The KKT equations of the closed chain checked with explicit matrices.
+pub mod kkt {
+    use super::assert_close;
+    use coopsim_sim::dynamics::chain::*;
+    use coopsim_sim::dynamics::spatial::*;
+    use nalgebra::{DMatrix, DVector};
+
+    /// Residual of the KKT equations for O(10) N wrenches and O(10) rad/s^2 accelerations.
+    pub const KKT_TOL: f64 = 1e-10;
+
+    /// Arm `i`'s Jacobian (6 x n_i) as a dense matrix.
+    pub fn arm_jacobian(data: &ChainData, model: &ChainModel, i: usize) -> DMatrix<f64> {
+        let n = model.arms[i].n;
+        DMatrix::from_fn(6, n, |r, c| data.kin[i].jacobian[(r, c)])
+    }
+
+    /// Arm `i`'s mass matrix (n_i x n_i) as a dense matrix.
+    pub fn arm_mass(data: &ChainData, model: &ChainModel, i: usize) -> DMatrix<f64> {
+        let n = model.arms[i].n;
+        DMatrix::from_fn(n, n, |r, c| data.mass[i][(r, c)])
+    }
+
+    pub fn arm_part_of(model: &ChainModel, v: &ChainVec, i: usize) -> DVector<f64> {
+        let (o, n) = (model.offset(i), model.arms[i].n);
+        DVector::from_column_slice(&v.as_slice()[o..o + n])
+    }
+
+    /// Checks the three block rows of the KKT system (8), (9), (12) at state `(q, qd)` under
+    /// torques `tau` with explicitly built matrices, independently of how the solver eliminates
+    /// them.
+    pub fn check_kkt(model: &ChainModel, q: &ChainVec, qd: &ChainVec, tau: &ChainVec) {
+        let mut data = ChainData::default();
+        update_positions(model, q, &mut data);
+        update_dynamics(model, qd, &mut data);
+        let acc = ChainFactor::new(model, qd, &data)
+            .unwrap()
+            .solve(&data, tau);
+        let g = data.grasp.matrices();
+        let [h1, h2] = halves(&acc.h);
+        // (8): M qdd + C qd + F qd + g = tau - J^T h.
+        for (i, h) in [h1, h2].into_iter().enumerate() {
+            let n = model.arms[i].n;
+            let qdd = arm_part_of(model, &acc.qdd, i);
+            let qdi = arm_part_of(model, qd, i);
+            let bias = DVector::from_column_slice(&data.bias[i].as_slice()[..n]);
+            let friction = DVector::from_column_slice(&model.arms[i].friction.as_slice()[..n]);
+            let lhs = arm_mass(&data, model, i) * &qdd + bias + friction.component_mul(&qdi);
+            let h = DVector::from_column_slice(h.as_slice());
+            let rhs = arm_part_of(model, tau, i) - arm_jacobian(&data, model, i).transpose() * h;
+            assert_close(
+                &format!("(8) arm {}", i + 1),
+                lhs.as_slice(),
+                rhs.as_slice(),
+                KKT_TOL,
+                1e-12,
+            );
+        }
+        // (9): M_o vo' + C_o v_o + g_o = W h.
+        let r = data.object.rot;
+        let iw = r * model.object.inertia * r.transpose();
+        let w = ang(&data.v_o);
+        let lhs = vec6(
+            &(model.object.mass * lin(&acc.vo_dot) - model.object.mass * model.gravity),
+            &(iw * ang(&acc.vo_dot) + w.cross(&(iw * w))),
+        );
+        assert_close(
+            "(9)",
+            lhs.as_slice(),
+            (g.w * acc.h).as_slice(),
+            KKT_TOL,
+            1e-12,
+        );
+        // (12) differentiated: J qdd + Jdot qd = W^T vo' + [w x (w x r_i); 0] (+ stabilisation).
+        let rate = model.stabilization.baumgarte_rate;
+        for i in 0..2 {
+            let a = arm_jacobian(&data, model, i) * arm_part_of(model, &acc.qdd, i);
+            let a_tool = Vec6::from_column_slice(a.as_slice()) + data.jdot_qd[i];
+            let mut a_rigid = data.grasp.g_t(i, &acc.vo_dot)
+                + vec6(&w.cross(&w.cross(&data.grasp.r[i])), &Vec3::zeros());
+            if i == 1 {
+                a_rigid -= data.drift_rate * (2.0 * rate) + data.drift * (rate * rate);
+            }
+            assert_close(
+                &format!("(12)'' arm {}", i + 1),
+                a_tool.as_slice(),
+                a_rigid.as_slice(),
+                KKT_TOL,
+                1e-12,
+            );
+        }
+    }
+}
+
+pub use kkt::*;

@@ -7,10 +7,7 @@ use coopsim_sim::Simulation;
 use coopsim_sim::dynamics::chain::*;
 use coopsim_sim::dynamics::spatial::*;
 use coopsim_tests::*;
-use nalgebra::{DMatrix, DVector};
-
-/// Residual of the KKT equations for O(10) N wrenches and O(10) rad/s^2 accelerations.
-const KKT_TOL: f64 = 1e-10;
+use nalgebra::DVector;
 
 /// Two solves with one factor differ by rounding of about cond * eps of the largest
 /// acceleration, whatever its scale: the qdd of a shifted torque is compared within this
@@ -19,86 +16,6 @@ const KKT_TOL: f64 = 1e-10;
 /// about 475 ulp of it) with the 6 x 6 Schur complement and 4.7e-11 with the former
 /// 12 x 12 one; 1e-12 leaves a factor 10 for other arms and states.
 const SHIFT_REL_TOL: f64 = 1e-12;
-
-/// Arm `i`'s Jacobian (6 x n_i) as a dense matrix.
-fn jacobian(data: &ChainData, model: &ChainModel, i: usize) -> DMatrix<f64> {
-    let n = model.arms[i].n;
-    DMatrix::from_fn(6, n, |r, c| data.kin[i].jacobian[(r, c)])
-}
-
-/// Arm `i`'s mass matrix (n_i x n_i) as a dense matrix.
-fn mass(data: &ChainData, model: &ChainModel, i: usize) -> DMatrix<f64> {
-    let n = model.arms[i].n;
-    DMatrix::from_fn(n, n, |r, c| data.mass[i][(r, c)])
-}
-
-fn part(model: &ChainModel, v: &ChainVec, i: usize) -> DVector<f64> {
-    let (o, n) = (model.offset(i), model.arms[i].n);
-    DVector::from_column_slice(&v.as_slice()[o..o + n])
-}
-
-/// Checks the three block rows of the KKT system with explicitly built matrices.
-fn check_kkt(model: &ChainModel, q: &ChainVec, qd: &ChainVec, tau: &ChainVec) {
-    let mut data = ChainData::default();
-    update_positions(model, q, &mut data);
-    update_dynamics(model, qd, &mut data);
-    let acc = ChainFactor::new(model, qd, &data)
-        .unwrap()
-        .solve(&data, tau);
-    let g = data.grasp.matrices();
-    let [h1, h2] = halves(&acc.h);
-    // (8): M qdd + C qd + F qd + g = tau - J^T h.
-    for (i, h) in [h1, h2].into_iter().enumerate() {
-        let n = model.arms[i].n;
-        let qdd = part(model, &acc.qdd, i);
-        let qdi = part(model, qd, i);
-        let bias = DVector::from_column_slice(&data.bias[i].as_slice()[..n]);
-        let friction = DVector::from_column_slice(&model.arms[i].friction.as_slice()[..n]);
-        let lhs = mass(&data, model, i) * &qdd + bias + friction.component_mul(&qdi);
-        let h = DVector::from_column_slice(h.as_slice());
-        let rhs = part(model, tau, i) - jacobian(&data, model, i).transpose() * h;
-        assert_close(
-            &format!("(8) arm {}", i + 1),
-            lhs.as_slice(),
-            rhs.as_slice(),
-            KKT_TOL,
-            1e-12,
-        );
-    }
-    // (9): M_o vo' + C_o v_o + g_o = W h.
-    let r = data.object.rot;
-    let iw = r * model.object.inertia * r.transpose();
-    let w = ang(&data.v_o);
-    let lhs = vec6(
-        &(model.object.mass * lin(&acc.vo_dot) - model.object.mass * model.gravity),
-        &(iw * ang(&acc.vo_dot) + w.cross(&(iw * w))),
-    );
-    assert_close(
-        "(9)",
-        lhs.as_slice(),
-        (g.w * acc.h).as_slice(),
-        KKT_TOL,
-        1e-12,
-    );
-    // (12) differentiated: J qdd + Jdot qd = W^T vo' + [w x (w x r_i); 0] (+ stabilisation).
-    let rate = model.stabilization.baumgarte_rate;
-    for i in 0..2 {
-        let a = jacobian(&data, model, i) * part(model, &acc.qdd, i);
-        let a_tool = Vec6::from_column_slice(a.as_slice()) + data.jdot_qd[i];
-        let mut a_rigid = data.grasp.g_t(i, &acc.vo_dot)
-            + vec6(&w.cross(&w.cross(&data.grasp.r[i])), &Vec3::zeros());
-        if i == 1 {
-            a_rigid -= data.drift_rate * (2.0 * rate) + data.drift * (rate * rate);
-        }
-        assert_close(
-            &format!("(12)'' arm {}", i + 1),
-            a_tool.as_slice(),
-            a_rigid.as_slice(),
-            KKT_TOL,
-            1e-12,
-        );
-    }
-}
 
 /// Presets of every arm pair, with the steps into their transient.
 const PAIRS: [(&str, usize); 4] = [
@@ -175,12 +92,12 @@ fn internal_torques_shift_h_by_exactly_v_x_and_do_not_move_anything() {
 fn consistent_qd(sim: &Simulation, qd1: &[f64]) -> [Vec<f64>; 2] {
     let mut data = ChainData::default();
     update_positions(&sim.model, &sim.x0.q, &mut data);
-    let j1 = jacobian(&data, &sim.model, 0) * DVector::from_column_slice(qd1);
+    let j1 = arm_jacobian(&data, &sim.model, 0) * DVector::from_column_slice(qd1);
     let v_o = data
         .grasp
         .g_inv_t(0, &Vec6::from_column_slice(j1.as_slice()));
     let v2 = data.grasp.g_t(1, &v_o);
-    let j2 = jacobian(&data, &sim.model, 1);
+    let j2 = arm_jacobian(&data, &sim.model, 1);
     let jjt = &j2 * j2.transpose();
     let qd2 = j2.transpose()
         * jjt

@@ -1504,6 +1504,41 @@ fn closed_chain_scenario(seed: u64, dt: f64) -> Scenario {
     s
 }
 
+/// The closed chain of two random URDF arms (any number of joints, prismatic ones among
+/// them, the run-time-size kernels) satisfies every block row of the KKT system at a moving
+/// state, checked with explicit matrices: arm 1 carrying the object and the 6 x 6 Schur
+/// complement of arm 2's grasp are an elimination of that system, not another model.
+#[test]
+fn kkt_of_two_random_urdf_arms_satisfies_every_block_equation() {
+    let mut sizes = std::collections::BTreeSet::new();
+    for seed in 0..6 {
+        let s = closed_chain_scenario(seed, 0.001);
+        let sim = coopsim_sim::Simulation::new(&s).unwrap_or_else(|e| panic!("seed {seed}: {e:?}"));
+        let (q, qd) = moving_state_of(&sim, 40);
+        assert!(qd.norm() > 1e-3, "seed {seed}: the state must be moving");
+        let mut model = sim.model.clone();
+        for arm in &mut model.arms {
+            arm.friction = JVec::repeat(0.3);
+        }
+        model.stabilization.baumgarte_rate = 20.0;
+        let tau = ChainVec::from_fn(|i, _| {
+            if i < model.dofs() {
+                ((i * 5 % 7) as f64 - 3.0) * 0.5
+            } else {
+                0.0
+            }
+        });
+        check_kkt(&model, &q, &qd, &tau);
+        sizes.insert(model.n());
+    }
+    assert!(
+        sizes
+            .iter()
+            .any(|[a, b]| ![6, 7].contains(a) || ![6, 7].contains(b)),
+        "the seeds should include an arm of another size than 6 or 7: {sizes:?}"
+    );
+}
+
 /// Relative energy error |E(1 s) - E(0)| / max(1, |E(0)|) allowed after 1 s of passive
 /// motion (the brief's bound).
 const ENERGY_TOL: f64 = 1e-9;
