@@ -53,7 +53,8 @@ const SERIES_STRIDE: usize = 100;
 /// change too (`unstable_equilibrium`), 5.1e-13 after the joint angles' sine and cosine
 /// became our own (`dynamics/trig.rs`, within 1 ulp of glibc; `unstable_equilibrium`
 /// again), 5.9e-13 after the Cholesky pivots' `sqrt(d) (1/d)` (Heun with projection; the
-/// same with the third round of the angles' reduction); the bound is 100 times the first,
+/// same with the third round of the angles' reduction), 4.3e-13 after the 6 x 6 Schur
+/// complement with arm 1 carrying the object (Heun with projection); the bound is 100 times the first,
 /// for other platforms' libm and later reorderings of the same kind.
 const DH_ROUNDOFF_TOLERANCE: f64 = 4e-11;
 
@@ -68,7 +69,8 @@ const UNSTABLE_LOOP_RUN: &str = "preset force_feedback_sampled_unstable";
 /// torques, so its round-off is about |tau| / |net| ~ 1e4 times that of the regulated runs
 /// (which it still is, the motion being regulated). Measured: 1.6e-9 after the CRBA
 /// change, 4.1e-9 after the KKT change too, 1.6e-9 after the FK change too, 1.5e-9 after
-/// the control-law change too; the bound is 100 times the first.
+/// the control-law change too, 3.6e-9 after the 6 x 6 Schur complement; the bound is 100
+/// times the first.
 const DH_UNSTABLE_LOOP_TOLERANCE: f64 = 2e-7;
 
 /// FNV-1a, 64 bit: a digest of text (not cryptographic; it only has to notice a change).

@@ -277,10 +277,12 @@ impl<T: Real> Default for ChainAccel<T> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SingularChain {
     /// Arm `arm`'s joint-space mass matrix is not positive definite: joint `joint` moves
-    /// no mass or inertia (a massless distal body, or a degenerate one).
+    /// no mass or inertia (a massless distal body, or a degenerate one). For arm 1 it is
+    /// the matrix with the object it carries, `M_1'`, which the object's inertia can make
+    /// definite where `M_1` alone is not (the scenario's start checks reject such arms).
     MassMatrix { arm: usize, joint: usize },
-    /// The Schur complement `J M^-1 J^T + W^T M_o^-1 W` is singular: both arms lost rank
-    /// in a common direction, so the contact wrenches are not determined.
+    /// The Schur complement `J_c M'^-1 J_c^T` of arm 2's grasp is singular: both arms lost
+    /// rank in a common direction, so the contact wrenches are not determined.
     Constraint,
 }
 

@@ -292,7 +292,8 @@ pub(crate) struct Recorder {
     clock: crate::sim::clock::Clock,
     series: Vec<Sample>,
     max_drift: Drift,
-    /// The drift of the last step [`Recorder::watch`] saw.
+    /// The step [`Recorder::watch`] saw last, and its drift.
+    watched: Option<u64>,
     last_drift: Drift,
     max_tau: ChainVec,
     limits: JointLimitWatch,
@@ -309,6 +310,7 @@ impl Recorder {
             clock: crate::sim::clock::Clock::start(),
             series: Vec::with_capacity((sim.steps / sim.record_every + 2) as usize),
             max_drift: Drift::default(),
+            watched: None,
             last_drift: Drift::default(),
             max_tau: ChainVec::zeros(),
             limits: JointLimitWatch::new(&sim.model),
@@ -335,6 +337,7 @@ impl Recorder {
     ) -> bool {
         let t = n as f64 * sim.dt;
         let nt = sim.model.dofs();
+        self.watched = Some(n);
         self.last_drift = Drift {
             position: lin(drift).norm(),
             orientation: ang(drift).norm(),
@@ -363,6 +366,11 @@ impl Recorder {
     ) -> Result<Option<SimResult>, SimError> {
         let t = n as f64 * sim.dt;
         let nt = sim.model.dofs();
+        debug_assert_eq!(
+            self.watched,
+            Some(n),
+            "a sample follows the watch of its step"
+        );
         let drift = self.last_drift;
         let last = n == sim.steps;
         let sample = sim.sample(t, x, eval, data, drift)?;
