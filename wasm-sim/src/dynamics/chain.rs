@@ -290,7 +290,7 @@ pub enum SingularChain {
 ///
 /// Arm 1 carries the object (its grasp is exact by construction, SPEC §5), so what is
 /// factorised is arm 1 with the object, `M_1' = M_1 + J_o^T M_o J_o`, arm 2's `M_2`, and the
-/// 6 x 6 Schur complement `J_c M^-1 J_c^T` of the one remaining grasp, arm 2's (see the
+/// 6 x 6 Schur complement `J_c M'^-1 J_c^T` of the one remaining grasp, arm 2's (see the
 /// [module documentation](self)); `h_1` follows from the object's equation of motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ChainFactor<T = f64> {
@@ -300,7 +300,7 @@ pub struct ChainFactor<T = f64> {
     mass_1: JMat<T>,
     /// `U_i = L_i^-1 J_ci^T` (n_i x 6), `J_c = [J_c1, J_c2] = [-G_2^T G_1^-T J_1, J_2]`.
     l_inv_jt: [JacT<T>; 2],
-    /// `J_c M^-1 J_c^T` (6 x 6).
+    /// `J_c M'^-1 J_c^T` (6 x 6), `M' = blockdiag(M_1', M_2)`.
     chol_a: Cholesky<6, T>,
     /// `-gamma_c`: the part of the right-hand side of the h_2 system independent of tau.
     rhs_const: Vec6<T>,
@@ -552,7 +552,7 @@ impl<T: Real> ChainFactor<T> {
                 jact_t_mul_k::<T, N>(&self.l_inv_jt[i], &z[i], n)
             });
         }
-        // (J_c M^-1 J_c^T) h_2 = J_c M^-1 (tau - b') - gamma_c.
+        // (J_c M'^-1 J_c^T) h_2 = J_c M'^-1 (tau - b') - gamma_c.
         let h2 = self.chol_a.solve(&rhs);
         // qdd_i = L_i^-T (z_i - U_i h_2).
         let qdd_arm: [JVec<T>; 2] = std::array::from_fn(|i| {
