@@ -17,6 +17,7 @@
 //!
 //! All use the stable branch `eta~_i >= 0` ({-1, 0} is unstable, (53)-(54)).
 
+use crate::control::grasp::Grasp;
 use crate::control::laws::Controller;
 use crate::control::taskspace::{CooperativeSetpoints, ee_error};
 use crate::dynamics::arm::gravity_torque;
@@ -116,20 +117,23 @@ pub fn closed_form(ctrl: &Controller, setpoints: &CooperativeSetpoints) -> Predi
 struct Residual {
     r: Vec12,
     e: Vec12,
-    data: ChainData,
+    /// The grasp geometry at `q` (for V^+ in (62c)).
+    grasp: Grasp,
     /// J^-T (g_e - g_e-hat), per arm stacked.
     jt_inv_dg: Vec12,
 }
 
-/// Residual for two 6-joint arms (`q` = the 12 joint positions).
+/// Residual for two 6-joint arms (`q` = the 12 joint positions). `data` is scratch space
+/// (a chain's data is kilobytes: made anew and returned for each of the Newton solve's
+/// few hundred residuals, it was most of a scenario's set-up time).
 fn residual(
     model: &ChainModel,
     ctrl: &Controller,
     q: &Vec12,
+    data: &mut ChainData,
 ) -> Result<Residual, PredictionFailure> {
-    let mut data = ChainData::default();
     let q = chain_vec(&q.as_slice()[..6], &q.as_slice()[6..]).ok_or("not two 6-joint arms")?;
-    update_positions(model, &q, &mut data);
+    update_positions(model, &q, data);
     // Only the gravity torques of the dynamics stage enter the equilibrium conditions.
     for i in 0..2 {
         data.gravity_torque[i] = gravity_torque(
@@ -142,8 +146,8 @@ fn residual(
     // Stable branch: eta~_i = Q_id . Q_i >= 0.
     let quats: [Quat; 2] =
         std::array::from_fn(|i| same_hemisphere(data.kin[i].tool.quat(), &ctrl.setpoints.q_d[i]));
-    let (e, _) = ctrl.errors(&data, &quats);
-    let dg = Controller::gravity_true(model, &data) - ctrl.gravity_estimate(model, &data);
+    let (e, _) = ctrl.errors(data, &quats);
+    let dg = Controller::gravity_true(model, data) - ctrl.gravity_estimate(model, data);
     let dgs = halves(&Vec12::from_fn(|k, _| dg[k]));
     let mut jt_inv_dg = Vec12::zeros();
     for i in 0..2 {
@@ -165,7 +169,7 @@ fn residual(
     Ok(Residual {
         r,
         e,
-        data,
+        grasp: data.grasp,
         jt_inv_dg,
     })
 }
@@ -177,7 +181,8 @@ pub fn numerical(
     q_start: &Vec12,
 ) -> Result<Prediction, PredictionFailure> {
     let mut q = *q_start;
-    let mut res = residual(model, ctrl, &q)?;
+    let data = &mut ChainData::default();
+    let mut res = residual(model, ctrl, &q, data)?;
     let mut converged = false;
     for _ in 0..NEWTON_MAX_ITERATIONS {
         let mut jac = Mat12::zeros();
@@ -185,7 +190,7 @@ pub fn numerical(
             let (mut qp, mut qm) = (q, q);
             qp[k] += NEWTON_FD_STEP;
             qm[k] -= NEWTON_FD_STEP;
-            let col = (residual(model, ctrl, &qp)?.r - residual(model, ctrl, &qm)?.r)
+            let col = (residual(model, ctrl, &qp, data)?.r - residual(model, ctrl, &qm, data)?.r)
                 / (2.0 * NEWTON_FD_STEP);
             jac.set_column(k, &col);
         }
@@ -198,7 +203,7 @@ pub fn numerical(
         let mut accepted = None;
         for _ in 0..30 {
             let trial = q + step * alpha;
-            if let Ok(r) = residual(model, ctrl, &trial)
+            if let Ok(r) = residual(model, ctrl, &trial, data)
                 && r.r.norm() < res.r.norm() * (1.0 - 1e-4 * alpha) + 1e-300
             {
                 accepted = Some((trial, r));
@@ -229,9 +234,8 @@ pub fn numerical(
             res.r.norm()
         ));
     }
-    let data = &res.data;
     let u = ctrl.kp.component_mul(&res.e);
-    let x = ctrl.sigma.component_mul(&data.grasp.v_pinv(&u)) - data.grasp.v_pinv(&res.jt_inv_dg);
+    let x = ctrl.sigma.component_mul(&res.grasp.v_pinv(&u)) - res.grasp.v_pinv(&res.jt_inv_dg);
     Ok(Prediction {
         method: PredictionMethod::Numerical,
         ee_errors: as_pairs(&res.e),
