@@ -47,15 +47,22 @@ impl<T: Real> Default for ArmKinematics<T> {
 impl<T: Real> ArmKinematics<T> {
     /// Lane `k`'s kinematics.
     pub fn lane(&self, k: usize) -> ArmKinematics {
-        ArmKinematics {
-            frames: self.frames.each_ref().map(|f| f.lane(k)),
-            point: self.point.each_ref().map(|p| lane_of(p, k)),
-            axis: self.axis.each_ref().map(|p| lane_of(p, k)),
-            tool: self.tool.lane(k),
-            com: self.com.each_ref().map(|p| lane_of(p, k)),
-            inertia: self.inertia.each_ref().map(|m| lane_of(m, k)),
-            jacobian: lane_of(&self.jacobian, k),
+        let mut out = ArmKinematics::default();
+        self.lane_into(k, &mut out);
+        out
+    }
+
+    /// [`ArmKinematics::lane`], written into `out`.
+    pub fn lane_into(&self, k: usize, out: &mut ArmKinematics) {
+        for (o, f) in out.frames.iter_mut().zip(&self.frames) {
+            f.lane_into(k, o);
         }
+        lanes_into(&self.point, k, &mut out.point);
+        lanes_into(&self.axis, k, &mut out.axis);
+        self.tool.lane_into(k, &mut out.tool);
+        lanes_into(&self.com, k, &mut out.com);
+        lanes_into(&self.inertia, k, &mut out.inertia);
+        lane_into(&self.jacobian, k, &mut out.jacobian);
     }
 }
 

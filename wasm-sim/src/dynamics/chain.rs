@@ -190,21 +190,29 @@ impl<T: Real> ChainData<T> {
     /// Lane `k`'s kinematics, velocities and dynamics terms, as one run's data (the KKT
     /// factor is not carried over: it stays default).
     pub fn lane(&self, k: usize) -> ChainData {
-        ChainData {
-            kin: self.kin.each_ref().map(|a| a.lane(k)),
-            object: self.object.lane(k),
-            grasp: self.grasp.lane(k),
-            drift: lane_of(&self.drift, k),
-            v_ee: self.v_ee.each_ref().map(|v| lane_of(v, k)),
-            v_o: lane_of(&self.v_o, k),
-            drift_rate: lane_of(&self.drift_rate, k),
-            mass: self.mass.each_ref().map(|m| lane_of(m, k)),
-            bias: self.bias.each_ref().map(|v| lane_of(v, k)),
-            gravity_torque: self.gravity_torque.each_ref().map(|v| lane_of(v, k)),
-            jdot_qd: self.jdot_qd.each_ref().map(|v| lane_of(v, k)),
-            n: self.n,
-            kkt: ChainFactor::default(),
+        let mut out = ChainData::default();
+        self.lane_into(k, &mut out);
+        out
+    }
+
+    /// [`ChainData::lane`], written into `out` (whose KKT factor is left as it is). A
+    /// batch takes a lane's data out at every recorded sample: kilobytes that, made anew
+    /// and returned each time, cost a few percent of a batch.
+    pub fn lane_into(&self, k: usize, out: &mut ChainData) {
+        for (o, a) in out.kin.iter_mut().zip(&self.kin) {
+            a.lane_into(k, o);
         }
+        self.object.lane_into(k, &mut out.object);
+        out.grasp = self.grasp.lane(k);
+        lane_into(&self.drift, k, &mut out.drift);
+        lanes_into(&self.v_ee, k, &mut out.v_ee);
+        lane_into(&self.v_o, k, &mut out.v_o);
+        lane_into(&self.drift_rate, k, &mut out.drift_rate);
+        lanes_into(&self.mass, k, &mut out.mass);
+        lanes_into(&self.bias, k, &mut out.bias);
+        lanes_into(&self.gravity_torque, k, &mut out.gravity_torque);
+        lanes_into(&self.jdot_qd, k, &mut out.jdot_qd);
+        out.n = self.n;
     }
 }
 

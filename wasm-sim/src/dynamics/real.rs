@@ -120,6 +120,31 @@ pub fn lane_of<T: Real, const R: usize, const C: usize>(
     m.map(|x| x.lane(k))
 }
 
+/// Lane `k` of a matrix of lanes, written into `out` (for large data, in place of a
+/// copy of [`lane_of`]'s value).
+#[inline(always)]
+pub fn lane_into<T: Real, const R: usize, const C: usize>(
+    m: &SMatrix<T, R, C>,
+    k: usize,
+    out: &mut SMatrix<f64, R, C>,
+) {
+    for (o, x) in out.iter_mut().zip(m.iter()) {
+        *o = x.lane(k);
+    }
+}
+
+/// [`lane_into`] for each matrix of an array.
+#[inline(always)]
+pub fn lanes_into<T: Real, const R: usize, const C: usize, const N: usize>(
+    m: &[SMatrix<T, R, C>; N],
+    k: usize,
+    out: &mut [SMatrix<f64, R, C>; N],
+) {
+    for (o, x) in out.iter_mut().zip(m) {
+        lane_into(x, k, o);
+    }
+}
+
 /// Zero matrices from an array literal. nalgebra's `zeros()` fills the storage through an
 /// iterator, which the compiler turns into a memset for `f64` but, measured, not for
 /// [`Lanes`] (a store and reload per entry: a third of a batch evaluation); this is a

@@ -17,8 +17,8 @@
 //! replaced (see `tests/tests/dh_regression.rs`).
 
 pub use crate::dynamics::real::{
-    Lanes, MAX_LANES, Real, Zeroed, all_lanes, diagonal3, identity3, lane_of, quat_gather,
-    quat_lane,
+    Lanes, MAX_LANES, Real, Zeroed, all_lanes, diagonal3, identity3, lane_into, lane_of,
+    lanes_into, quat_gather, quat_lane,
 };
 use nalgebra::{Matrix3, Quaternion, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
 
@@ -432,6 +432,13 @@ impl<T: Real> Frame<T> {
             rot: lane_of(&self.rot, k),
             pos: lane_of(&self.pos, k),
         }
+    }
+
+    /// [`Frame::lane`], written into `out`.
+    #[inline]
+    pub fn lane_into(&self, k: usize, out: &mut Frame) {
+        lane_into(&self.rot, k, &mut out.rot);
+        lane_into(&self.pos, k, &mut out.pos);
     }
 
     /// `X_A_C = X_A_B * X_B_C`.

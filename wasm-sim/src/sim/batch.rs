@@ -163,6 +163,9 @@ struct Batch<const L: usize> {
     data: ChainData<Lanes<L>>,
     eval: Evaluation<Lanes<L>>,
     stage: Evaluation<Lanes<L>>,
+    /// A lane's data as one run's, for its recorded samples (one buffer for the lanes,
+    /// written in place: see [`ChainData::lane_into`]).
+    sample_data: Box<ChainData>,
     /// Each lane's controller as a single run's (the batch's is gathered from these when
     /// a lane is refilled).
     lane_ctrl: Vec<Controller>,
@@ -189,6 +192,7 @@ impl<const L: usize> Batch<L> {
             data: ChainData::default(),
             eval: Evaluation::default(),
             stage: Evaluation::default(),
+            sample_data: Box::default(),
             lane_ctrl: ctrls,
             parked: [true; L],
             lead,
@@ -304,12 +308,13 @@ impl<const L: usize> Batch<L> {
                     &lane_of(&data.drift, k),
                 );
                 let recorded = if sampled {
+                    data.lane_into(k, &mut self.sample_data);
                     slot.recorder.sample(
                         &slot.sim,
                         slot.n,
                         &x.lane(k),
                         &eval.lane(k),
-                        &data.lane(k),
+                        &self.sample_data,
                     )
                 } else {
                     Ok(None)
