@@ -490,3 +490,118 @@ mod runner {
         check::<1>();
     }
 }
+
+/// Rotations for the quaternion tests: random ones (every case of the conversion, mixed
+/// across lanes), the identity, rotations by tiny angles (the rotation vector's `s <
+/// 1e-300` cut and the trace case), by pi about each axis and near it (the three diagonal
+/// cases) and with ties on the diagonal.
+fn test_rotations(rng: &mut TestRng) -> Vec<Mat3> {
+    let mut out: Vec<Mat3> = (0..4000).map(|_| quat_to_matrix(&rng.quat())).collect();
+    out.push(Mat3::identity());
+    for axis in [
+        Vec3::x(),
+        Vec3::y(),
+        Vec3::z(),
+        Vec3::new(1.0, 1.0, 0.0).normalize(),
+    ] {
+        for angle in [
+            1e-310,
+            1e-200,
+            1e-12,
+            0.3,
+            2.0 * std::f64::consts::PI / 3.0,
+            3.0,
+        ] {
+            out.push(axis_angle_matrix(&axis, angle));
+        }
+        out.push(axis_angle_matrix(&axis, std::f64::consts::PI));
+        out.push(axis_angle_matrix(&axis, std::f64::consts::PI - 1e-9));
+    }
+    out
+}
+
+/// `lane_quat`, over `f64` and over 4 lanes, has the bits of nalgebra's quaternion
+/// operations (`matrix_to_quat`, the Hamilton product, conjugate, dot, the sign choices,
+/// `rotation_vector`) on each lane, for every case of the rotation-to-quaternion
+/// conversion, the lanes taking one case or several.
+#[test]
+fn lane_quaternions_have_the_bits_of_nalgebra_on_every_lane() {
+    use coopsim_sim::dynamics::spatial::lane_quat;
+    let mut rng = TestRng::new(41);
+    let mut rots = test_rotations(&mut rng);
+    // Batches of one case each: sorted by the case the scalar conversion takes.
+    let case = |m: &Mat3| {
+        let tr = m[(0, 0)] + m[(1, 1)] + m[(2, 2)];
+        if tr > 0.0 {
+            0
+        } else if m[(0, 0)] > m[(1, 1)] && m[(0, 0)] > m[(2, 2)] {
+            1
+        } else if m[(1, 1)] > m[(2, 2)] {
+            2
+        } else {
+            3
+        }
+    };
+    let mut sorted = rots.clone();
+    sorted.sort_by_key(case);
+    let counts: Vec<usize> = (0..4)
+        .map(|c| rots.iter().filter(|m| case(m) == c).count())
+        .collect();
+    assert!(
+        counts.iter().all(|&n| n >= 8),
+        "every case is tested: {counts:?}"
+    );
+    rots.extend(sorted);
+    let refs: Vec<Quat> = (0..rots.len()).map(|_| rng.quat()).collect();
+    for (chunk, refs) in rots.chunks_exact(4).zip(refs.chunks_exact(4)) {
+        let m4 = Mat3::<Lanes<4>>::from_fn(|r, c| Lanes(std::array::from_fn(|k| chunk[k][(r, c)])));
+        let r4 = quat_gather::<Lanes<4>>(|k| refs[k]);
+        let q4 = lane_quat::from_rotation(&m4);
+        let e4 = lane_quat::mul(&r4, &lane_quat::conjugate(&q4));
+        for k in 0..4 {
+            let (m, r) = (&chunk[k], &refs[k]);
+            let q = matrix_to_quat(m);
+            let e = r * q.conjugate();
+            let lanes = [
+                ("from_rotation", text(&quat_lane(&q4, k)), text(&q)),
+                ("mul, conjugate", text(&quat_lane(&e4, k)), text(&e)),
+                ("dot", text(&lane_quat::dot(&q4, &r4).0[k]), text(&q.dot(r))),
+                (
+                    "positive_scalar",
+                    text(&quat_lane(&lane_quat::positive_scalar(&e4), k)),
+                    text(&positive_scalar(e)),
+                ),
+                (
+                    "same_hemisphere",
+                    text(&quat_lane(&lane_quat::same_hemisphere(&q4, &r4), k)),
+                    text(&same_hemisphere(q, r)),
+                ),
+                (
+                    "rotation_vector",
+                    text(&lane_of(&lane_quat::rotation_vector(&q4), k)),
+                    text(&rotation_vector(&q)),
+                ),
+            ];
+            let scalar = [
+                (
+                    "from_rotation",
+                    text(&lane_quat::from_rotation(m)),
+                    text(&q),
+                ),
+                (
+                    "rotation_vector",
+                    text(&lane_quat::rotation_vector(&q)),
+                    text(&rotation_vector(&q)),
+                ),
+                (
+                    "same_hemisphere",
+                    text(&lane_quat::same_hemisphere(&q, r)),
+                    text(&same_hemisphere(q, r)),
+                ),
+            ];
+            for (what, a, b) in lanes.iter().chain(&scalar) {
+                assert_eq!(a, b, "{what} of {m:?} (lane {k})");
+            }
+        }
+    }
+}

@@ -2,7 +2,7 @@
 //! internal-force feedback (55)-(56), imperfect gravity compensation (60), and a
 //! zero-torque law for passive tests.
 
-use crate::control::taskspace::{EndEffectorSetpoints, ee_error_quat};
+use crate::control::taskspace::EndEffectorSetpoints;
 use crate::dynamics::arm::{gravity_torque, potential_energy};
 use crate::dynamics::chain::{ChainData, ChainModel};
 use crate::dynamics::spatial::*;
@@ -249,20 +249,15 @@ impl<T: Real> Controller<T> {
     }
 
     /// Signed end-effector quaternions in the hemisphere of the state's references
-    /// (per lane: the sign is a per-lane decision).
+    /// (per lane: the sign is a per-lane decision, a mask).
     pub fn signed_quats(
         &self,
         data: &ChainData<T>,
         state: &ControllerState<T>,
     ) -> [Quaternion<T>; 2] {
         std::array::from_fn(|i| {
-            let rot = &data.kin[i].tool.rot;
-            quat_gather(|k| {
-                same_hemisphere(
-                    matrix_to_quat(&lane_of(rot, k)),
-                    &quat_lane(&state.q_ref[i], k),
-                )
-            })
+            let q = lane_quat::from_rotation(&data.kin[i].tool.rot);
+            lane_quat::same_hemisphere(&q, &state.q_ref[i])
         })
     }
 
@@ -273,9 +268,9 @@ impl<T: Real> Controller<T> {
         q: &[Quaternion<T>; 2],
     ) -> (Vec12<T>, [Quaternion<T>; 2]) {
         let sp = &self.setpoints;
-        let q_err: [Quaternion<T>; 2] = std::array::from_fn(|i| {
-            quat_gather(|k| ee_error_quat(&quat_lane(&sp.q_d[i], k), &quat_lane(&q[i], k)))
-        });
+        // ee_error_quat (21): Q_d * Q^-1.
+        let q_err: [Quaternion<T>; 2] =
+            std::array::from_fn(|i| lane_quat::mul(&sp.q_d[i], &lane_quat::conjugate(&q[i])));
         // The vector part (nalgebra stores a quaternion's coordinates as [i, j, k, w]).
         let imag = |q: &Quaternion<T>| Vec3::new(q.coords[0], q.coords[1], q.coords[2]);
         let e = |i: usize| vec6(&(sp.p_d[i] - data.p(i)), &imag(&q_err[i]));

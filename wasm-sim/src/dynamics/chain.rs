@@ -216,11 +216,13 @@ impl<T: Real> ChainData<T> {
     }
 }
 
-/// The rotation part of the drift: the rotation vector of `R_2 R_2*^T` (quaternions with
-/// their sign choices, so evaluated per lane in `f64`).
-fn drift_rotation(r2: &Mat3, target: &Mat3) -> Vec3 {
-    let rot_err = positive_scalar(matrix_to_quat(r2) * matrix_to_quat(target).conjugate());
-    rotation_vector(&rot_err)
+/// The rotation part of the drift: the rotation vector of `R_2 R_2*^T`, from the
+/// quaternions of `R_2` and `R_2*` (sign choices as masks, [`lane_quat`]).
+#[inline(always)]
+fn drift_rotation<T: Real>(r2: &Mat3<T>, target: &Mat3<T>) -> Vec3<T> {
+    use lane_quat::*;
+    let q = mul(&from_rotation(r2), &conjugate(&from_rotation(target)));
+    rotation_vector(&positive_scalar(&q))
 }
 
 /// Positions stage: forward kinematics, object pose, virtual sticks and drift.
@@ -233,7 +235,7 @@ pub fn update_positions<T: Real>(model: &ChainModel, q: &ChainVec<T>, data: &mut
     data.grasp = Grasp::new(data.kin[0].tool.pos - p_o, data.kin[1].tool.pos - p_o);
     let target = data.object.compose(&Frame::lift(&model.grasps[1]));
     let (r2, rt) = (&data.kin[1].tool.rot, &target.rot);
-    let rotation = T::gather(|k| drift_rotation(&lane_of(r2, k), &lane_of(rt, k)));
+    let rotation = drift_rotation(r2, rt);
     data.drift = vec6(&(data.kin[1].tool.pos - target.pos), &rotation);
 }
 

@@ -524,6 +524,141 @@ pub fn matrix_to_quat(r: &Mat3) -> Quat {
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r)).into_inner()
 }
 
+/// Quaternions over the scalar `T` ([`Real`]): nalgebra's operations on `Quaternion<f64>`
+/// written out in its order of operations, so that each lane has the bits of the scalar
+/// computation (nalgebra's own need `SimdRealField`, which [`Lanes`] is not). Their sign
+/// choices and branches are masks: a batch evaluates them in SIMD lanes instead of lane
+/// by lane with the scalar code (measured, those per-lane conversions were about 5 % of a
+/// batch's time).
+pub mod lane_quat {
+    use super::*;
+
+    /// Coordinates `[i, j, k, w]` (nalgebra's storage order).
+    #[inline(always)]
+    fn of<T: Real>(w: T, i: T, j: T, k: T) -> Quaternion<T> {
+        Quaternion::from(nalgebra::Vector4::new(i, j, k, w))
+    }
+
+    /// `a` where bit `k` of `mask` is set, else `b`, per lane.
+    #[inline(always)]
+    pub fn select<T: Real>(mask: u32, a: &Quaternion<T>, b: &Quaternion<T>) -> Quaternion<T> {
+        Quaternion::from(a.coords.zip_map(&b.coords, |x, y| T::select(mask, x, y)))
+    }
+
+    /// [`matrix_to_quat`]: nalgebra's `UnitQuaternion::from_rotation_matrix` (four cases
+    /// by the trace and the diagonal). Each case that some lane takes is evaluated for all
+    /// lanes and kept where its mask is set (one case for every lane, as a rule).
+    #[inline(always)]
+    pub fn from_rotation<T: Real>(m: &Mat3<T>) -> Quaternion<T> {
+        let (one, two, quarter) = (T::one(), T::splat(2.0), T::splat(0.25));
+        let all = all_lanes::<T>();
+        let tr = m[(0, 0)] + m[(1, 1)] + m[(2, 2)];
+        let c0 = tr.above(T::zero());
+        let c1 = all & !c0 & m[(0, 0)].above(m[(1, 1)]) & m[(0, 0)].above(m[(2, 2)]);
+        let c2 = all & !c0 & !c1 & m[(1, 1)].above(m[(2, 2)]);
+        let c3 = all & !(c0 | c1 | c2);
+        let mut q = of(T::zero(), T::zero(), T::zero(), T::zero());
+        if c0 != 0 {
+            let d = (tr + one).sqrt() * two;
+            let v = of(
+                quarter * d,
+                (m[(2, 1)] - m[(1, 2)]) / d,
+                (m[(0, 2)] - m[(2, 0)]) / d,
+                (m[(1, 0)] - m[(0, 1)]) / d,
+            );
+            q = select(c0, &v, &q);
+        }
+        if c1 != 0 {
+            let d = (one + m[(0, 0)] - m[(1, 1)] - m[(2, 2)]).sqrt() * two;
+            let v = of(
+                (m[(2, 1)] - m[(1, 2)]) / d,
+                quarter * d,
+                (m[(0, 1)] + m[(1, 0)]) / d,
+                (m[(0, 2)] + m[(2, 0)]) / d,
+            );
+            q = select(c1, &v, &q);
+        }
+        if c2 != 0 {
+            let d = (one + m[(1, 1)] - m[(0, 0)] - m[(2, 2)]).sqrt() * two;
+            let v = of(
+                (m[(0, 2)] - m[(2, 0)]) / d,
+                (m[(0, 1)] + m[(1, 0)]) / d,
+                quarter * d,
+                (m[(1, 2)] + m[(2, 1)]) / d,
+            );
+            q = select(c2, &v, &q);
+        }
+        if c3 != 0 {
+            let d = (one + m[(2, 2)] - m[(0, 0)] - m[(1, 1)]).sqrt() * two;
+            let v = of(
+                (m[(1, 0)] - m[(0, 1)]) / d,
+                (m[(0, 2)] + m[(2, 0)]) / d,
+                (m[(1, 2)] + m[(2, 1)]) / d,
+                quarter * d,
+            );
+            q = select(c3, &v, &q);
+        }
+        q
+    }
+
+    /// `a * b` (nalgebra's Hamilton product).
+    #[inline(always)]
+    pub fn mul<T: Real>(a: &Quaternion<T>, b: &Quaternion<T>) -> Quaternion<T> {
+        let (a, b) = (&a.coords, &b.coords);
+        of(
+            a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2],
+            a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1],
+            a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0],
+            a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3],
+        )
+    }
+
+    /// `-q`.
+    #[inline(always)]
+    pub fn neg<T: Real>(q: &Quaternion<T>) -> Quaternion<T> {
+        Quaternion::from(-q.coords)
+    }
+
+    /// The conjugate `{w, -v}`.
+    #[inline(always)]
+    pub fn conjugate<T: Real>(q: &Quaternion<T>) -> Quaternion<T> {
+        let c = &q.coords;
+        of(c[3], -c[0], -c[1], -c[2])
+    }
+
+    /// `q . r` (nalgebra's order for 4-vectors: `(q0 r0 + q2 r2) + (q1 r1 + q3 r3)`).
+    #[inline(always)]
+    pub fn dot<T: Real>(q: &Quaternion<T>, r: &Quaternion<T>) -> T {
+        let (q, r) = (&q.coords, &r.coords);
+        (q[0] * r[0] + q[2] * r[2]) + (q[1] * r[1] + q[3] * r[3])
+    }
+
+    /// [`positive_scalar`].
+    #[inline(always)]
+    pub fn positive_scalar<T: Real>(q: &Quaternion<T>) -> Quaternion<T> {
+        select(T::zero().above(q.coords[3]), &neg(q), q)
+    }
+
+    /// [`same_hemisphere`].
+    #[inline(always)]
+    pub fn same_hemisphere<T: Real>(q: &Quaternion<T>, reference: &Quaternion<T>) -> Quaternion<T> {
+        select(T::zero().above(dot(q, reference)), &neg(q), q)
+    }
+
+    /// [`rotation_vector`] (its `atan2` lane by lane, the scalar function's).
+    #[inline(always)]
+    pub fn rotation_vector<T: Real>(q: &Quaternion<T>) -> Vec3<T> {
+        let q = positive_scalar(q);
+        let c = &q.coords;
+        let s = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        let angle = T::from_lanes(|k| s.lane(k).atan2(c[3].lane(k)));
+        let f = T::splat(2.0) * angle / s;
+        let v = Vec3::new(c[0] * f, c[1] * f, c[2] * f);
+        let tiny = T::splat(1e-300).above(s);
+        v.map(|x| T::select(tiny, T::zero(), x))
+    }
+}
+
 /// Rotation angle of a unit quaternion, in [0, pi], independent of its sign.
 #[inline]
 pub fn quat_angle(q: &Quat) -> f64 {
