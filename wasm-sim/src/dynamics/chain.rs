@@ -565,15 +565,16 @@ impl<T: Real> ChainFactor<T> {
         // (J_c M'^-1 J_c^T) h_2 = J_c M'^-1 (tau - b') - gamma_c.
         let h2 = self.chol_a.solve(&rhs);
         // qdd_i = L_i^-T (z_i - U_i h_2).
-        let qdd_arm: [JVec<T>; 2] = std::array::from_fn(|i| {
+        let mut qdd_arm = [JVec::<T>::zeroed(); 2];
+        for (i, qdd) in qdd_arm.iter_mut().enumerate() {
             let n = data.n[i];
             with_n!(n, N => {
                 let mut x: [T; MAX_JOINTS] =
                     (z[i] - jact_mul_k::<T, N>(&self.l_inv_jt[i], &h2, n)).into();
                 self.chol_m[i].backward::<N>(&mut x);
-                JVec::from(x)
+                *qdd = JVec::from(x);
             })
-        });
+        }
         out.qdd = stack_arms(&qdd_arm[0], n1, &qdd_arm[1], n2);
         // The object moves with arm 1, and h_1 balances what is left of its Newton-Euler
         // equation M_o vo_dot = W h + b_o.

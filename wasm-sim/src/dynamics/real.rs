@@ -355,8 +355,14 @@ impl<const L: usize> Real for Lanes<L> {
         self.0[k]
     }
     #[inline(always)]
-    fn from_lanes(f: impl FnMut(usize) -> f64) -> Self {
-        Lanes(std::array::from_fn(f))
+    fn from_lanes(mut f: impl FnMut(usize) -> f64) -> Self {
+        // Loops, not `std::array::from_fn`: measured, its closure calls are not always
+        // inlined for lanes (a call per lane).
+        let mut out = [0.0; L];
+        for (k, x) in out.iter_mut().enumerate() {
+            *x = f(k);
+        }
+        Lanes(out)
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
@@ -409,13 +415,21 @@ impl<const L: usize> Real for Lanes<L> {
     }
     #[inline(always)]
     fn select(mask: u32, a: Self, b: Self) -> Self {
-        Lanes(std::array::from_fn(|k| {
-            if mask & (1 << k) != 0 { a.0[k] } else { b.0[k] }
-        }))
+        let mut out = b.0;
+        for k in 0..L {
+            if mask & (1 << k) != 0 {
+                out[k] = a.0[k];
+            }
+        }
+        Lanes(out)
     }
     #[inline(always)]
     fn clamp(self, lo: Self, hi: Self) -> Self {
-        Lanes(std::array::from_fn(|k| self.0[k].clamp(lo.0[k], hi.0[k])))
+        let mut out = self.0;
+        for k in 0..L {
+            out[k] = out[k].clamp(lo.0[k], hi.0[k]);
+        }
+        Lanes(out)
     }
     #[inline(always)]
     fn lift<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<Self, R, C> {
@@ -423,10 +437,16 @@ impl<const L: usize> Real for Lanes<L> {
     }
     #[inline(always)]
     fn gather<const R: usize, const C: usize>(
-        f: impl FnMut(usize) -> SMatrix<f64, R, C>,
+        mut f: impl FnMut(usize) -> SMatrix<f64, R, C>,
     ) -> SMatrix<Self, R, C> {
-        let per_lane: [SMatrix<f64, R, C>; L] = std::array::from_fn(f);
-        SMatrix::from_fn(|r, c| Lanes(std::array::from_fn(|k| per_lane[k][(r, c)])))
+        let mut out = SMatrix::<Self, R, C>::zeroed();
+        for k in 0..L {
+            let m = f(k);
+            for (o, x) in out.iter_mut().zip(m.iter()) {
+                o.0[k] = *x;
+            }
+        }
+        out
     }
 }
 

@@ -550,6 +550,11 @@ pub mod lane_quat {
     /// lanes and kept where its mask is set (one case for every lane, as a rule).
     #[inline(always)]
     pub fn from_rotation<T: Real>(m: &Mat3<T>) -> Quaternion<T> {
+        if T::LANES == 1 {
+            // One run takes its one case by a branch (the masks and selects below cost
+            // it 0.7 % of its instructions); `tests/batch_lanes.rs` checks the two agree.
+            return quat_gather(|k| matrix_to_quat(&lane_of(m, k)));
+        }
         let (one, two, quarter) = (T::one(), T::splat(2.0), T::splat(0.25));
         let all = all_lanes::<T>();
         let tr = m[(0, 0)] + m[(1, 1)] + m[(2, 2)];
