@@ -255,10 +255,13 @@ impl<T: Real> Controller<T> {
         data: &ChainData<T>,
         state: &ControllerState<T>,
     ) -> [Quaternion<T>; 2] {
-        std::array::from_fn(|i| {
+        // Called directly, not through `std::array::from_fn` (its closure calls were not
+        // inlined for lanes).
+        let signed = |i: usize| {
             let q = lane_quat::from_rotation(&data.kin[i].tool.rot);
             lane_quat::same_hemisphere(&q, &state.q_ref[i])
-        })
+        };
+        [signed(0), signed(1)]
     }
 
     /// Errors (21) with the tracked quaternion signs.
@@ -269,8 +272,8 @@ impl<T: Real> Controller<T> {
     ) -> (Vec12<T>, [Quaternion<T>; 2]) {
         let sp = &self.setpoints;
         // ee_error_quat (21): Q_d * Q^-1.
-        let q_err: [Quaternion<T>; 2] =
-            std::array::from_fn(|i| lane_quat::mul(&sp.q_d[i], &lane_quat::conjugate(&q[i])));
+        let q_err_of = |i: usize| lane_quat::mul(&sp.q_d[i], &lane_quat::conjugate(&q[i]));
+        let q_err = [q_err_of(0), q_err_of(1)];
         // The vector part (nalgebra stores a quaternion's coordinates as [i, j, k, w]).
         let imag = |q: &Quaternion<T>| Vec3::new(q.coords[0], q.coords[1], q.coords[2]);
         let e = |i: usize| vec6(&(sp.p_d[i] - data.p(i)), &imag(&q_err[i]));

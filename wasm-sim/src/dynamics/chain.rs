@@ -441,9 +441,10 @@ impl<T: Real> ChainFactor<T> {
             &omega.cross(&mul3v(&inertia_w, &omega)),
         );
         // gamma_i = -Jdot_i qd_i + [w x (w x r_i); 0], so that J_i qdd_i = G_i^T vo_dot + gamma_i.
-        let gamma: [Vec6<T>; 2] = std::array::from_fn(|i| {
+        let gamma_of = |i: usize| {
             vec6(&omega.cross(&omega.cross(&r[i])), &Vec3::<T>::zeroed()) - data.jdot_qd[i]
-        });
+        };
+        let gamma = [gamma_of(0), gamma_of(1)];
         // Arm 1 carries the object: vo_dot = G_1^-T (J_1 qdd_1 - gamma_1). The object's
         // Newton-Euler equation then gives h_1 = G_1^-1 (M_o vo_dot - b_o - G_2 h_2), and
         // arm 1's equation becomes M_1' qdd_1 + b_1' = tau_1 + J_o^T G_2 h_2 with J_o =
