@@ -48,21 +48,28 @@ impl<T: Real> ArmKinematics<T> {
     /// Lane `k`'s kinematics.
     pub fn lane(&self, k: usize) -> ArmKinematics {
         let mut out = ArmKinematics::default();
-        self.lane_into(k, &mut out);
+        self.lane_into(k, MAX_JOINTS, &mut out);
         out
     }
 
-    /// [`ArmKinematics::lane`], written into `out`.
-    pub fn lane_into(&self, k: usize, out: &mut ArmKinematics) {
-        for (o, f) in out.frames.iter_mut().zip(&self.frames) {
-            f.lane_into(k, o);
+    /// [`ArmKinematics::lane`] of the first `n` joints (the arm's, whose entries are the
+    /// only ones the kinematics writes), written into `out`; its entries beyond them are
+    /// left as they are.
+    pub fn lane_into(&self, k: usize, n: usize, out: &mut ArmKinematics) {
+        let n = n.min(MAX_JOINTS);
+        for j in 0..=n {
+            self.frames[j].lane_into(k, &mut out.frames[j]);
+            lane_into(&self.point[j], k, &mut out.point[j]);
         }
-        lanes_into(&self.point, k, &mut out.point);
-        lanes_into(&self.axis, k, &mut out.axis);
+        for j in 0..n {
+            lane_into(&self.axis[j], k, &mut out.axis[j]);
+            lane_into(&self.com[j], k, &mut out.com[j]);
+            lane_into(&self.inertia[j], k, &mut out.inertia[j]);
+            for r in 0..6 {
+                out.jacobian[(r, j)] = self.jacobian[(r, j)].lane(k);
+            }
+        }
         self.tool.lane_into(k, &mut out.tool);
-        lanes_into(&self.com, k, &mut out.com);
-        lanes_into(&self.inertia, k, &mut out.inertia);
-        lane_into(&self.jacobian, k, &mut out.jacobian);
     }
 }
 

@@ -195,12 +195,14 @@ impl<T: Real> ChainData<T> {
         out
     }
 
-    /// [`ChainData::lane`], written into `out` (whose KKT factor is left as it is). A
-    /// batch takes a lane's data out at every recorded sample: kilobytes that, made anew
-    /// and returned each time, cost a few percent of a batch.
+    /// [`ChainData::lane`], written into `out` (whose KKT factor is left as it is), of
+    /// the arms' joints only (the stages write no other entries; those of `out` are left
+    /// as they are). A batch takes a lane's data out at every recorded sample: kilobytes
+    /// that, made anew and returned each time, and copied for all [`MAX_JOINTS`] joints,
+    /// cost a few percent of a batch.
     pub fn lane_into(&self, k: usize, out: &mut ChainData) {
-        for (o, a) in out.kin.iter_mut().zip(&self.kin) {
-            a.lane_into(k, o);
+        for i in 0..2 {
+            self.kin[i].lane_into(k, self.n[i], &mut out.kin[i]);
         }
         self.object.lane_into(k, &mut out.object);
         out.grasp = self.grasp.lane(k);
@@ -208,9 +210,16 @@ impl<T: Real> ChainData<T> {
         lanes_into(&self.v_ee, k, &mut out.v_ee);
         lane_into(&self.v_o, k, &mut out.v_o);
         lane_into(&self.drift_rate, k, &mut out.drift_rate);
-        lanes_into(&self.mass, k, &mut out.mass);
-        lanes_into(&self.bias, k, &mut out.bias);
-        lanes_into(&self.gravity_torque, k, &mut out.gravity_torque);
+        for i in 0..2 {
+            let n = self.n[i].min(MAX_JOINTS);
+            for c in 0..n {
+                for r in 0..n {
+                    out.mass[i][(r, c)] = self.mass[i][(r, c)].lane(k);
+                }
+                out.bias[i][c] = self.bias[i][c].lane(k);
+                out.gravity_torque[i][c] = self.gravity_torque[i][c].lane(k);
+            }
+        }
         lanes_into(&self.jdot_qd, k, &mut out.jdot_qd);
         out.n = self.n;
     }
