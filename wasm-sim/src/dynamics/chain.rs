@@ -557,18 +557,21 @@ impl<T: Real> ChainFactor<T> {
 
     /// [`Self::solve`] written into `out` (the hot path: no copy of the result).
     pub fn solve_into(&self, data: &ChainData<T>, tau: &ChainVec<T>, out: &mut ChainAccel<T>) {
+        // In place, arm by arm: measured, the arms' parts of tau and of qdd built and
+        // stacked as values were most of the solve's copies.
         let [n1, n2] = data.n;
-        let taus = [arm_part(tau, 0, n1), arm_part(tau, n1, n2)];
+        let offsets = [0, n1];
         let mut z = [JVec::<T>::zeroed(); 2];
         let mut rhs = self.rhs_const;
         for i in 0..2 {
             let n = data.n[i];
+            // z_i = L_i^-1 (tau_i - b_i'), and
+            // U_i^T z_i = J_ci M_i^-1 (tau_i - b_i') into the right-hand side.
+            for j in 0..n {
+                z[i][j] = tau[offsets[i] + j] - self.passive[i][j];
+            }
             rhs += with_n!(n, N => {
-                // z_i = L_i^-1 (tau_i - b_i'), and
-                // U_i^T z_i = J_ci M_i^-1 (tau_i - b_i') into the right-hand side.
-                let mut x: [T; MAX_JOINTS] = (taus[i] - self.passive[i]).into();
-                self.chol_m[i].forward::<N>(&mut x);
-                z[i] = JVec::from(x);
+                self.chol_m[i].forward::<N>(&mut z[i].data.0[0]);
                 jact_t_mul_k::<T, N>(&self.l_inv_jt[i], &z[i], n)
             });
         }
@@ -579,13 +582,16 @@ impl<T: Real> ChainFactor<T> {
         for (i, qdd) in qdd_arm.iter_mut().enumerate() {
             let n = data.n[i];
             with_n!(n, N => {
-                let mut x: [T; MAX_JOINTS] =
-                    (z[i] - jact_mul_k::<T, N>(&self.l_inv_jt[i], &h2, n)).into();
-                self.chol_m[i].backward::<N>(&mut x);
-                *qdd = JVec::from(x);
-            })
+                *qdd = z[i] - jact_mul_k::<T, N>(&self.l_inv_jt[i], &h2, n);
+                self.chol_m[i].backward::<N>(&mut qdd.data.0[0]);
+            });
+            for j in 0..n {
+                out.qdd[offsets[i] + j] = qdd[j];
+            }
         }
-        out.qdd = stack_arms(&qdd_arm[0], n1, &qdd_arm[1], n2);
+        for r in n1 + n2..MAX_CHAIN_DOFS {
+            out.qdd[r] = T::zero();
+        }
         // The object moves with arm 1, and h_1 balances what is left of its Newton-Euler
         // equation M_o vo_dot = W h + b_o.
         let grasp = &data.grasp;
