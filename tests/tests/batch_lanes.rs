@@ -494,10 +494,14 @@ mod runner {
 /// Rotations for the quaternion tests: random ones (every case of the conversion, mixed
 /// across lanes), the identity, rotations by tiny angles (the rotation vector's `s <
 /// 1e-300` cut and the trace case), by pi about each axis and near it (the three diagonal
-/// cases) and with ties on the diagonal.
+/// cases), and by pi about (1, 1, 0), (0, 1, 1) and (1, 0, 1) / sqrt 2, whose ties on the
+/// diagonal (`m00 = m11`, `m11 = m22`, `m00 = m22`) decide the case: a `>=` for a `>` in
+/// any of the three comparisons changes their bits.
 fn test_rotations(rng: &mut TestRng) -> Vec<Mat3> {
     let mut out: Vec<Mat3> = (0..4000).map(|_| quat_to_matrix(&rng.quat())).collect();
     out.push(Mat3::identity());
+    out.push(Mat3::new(-1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0));
+    out.push(Mat3::new(0.0, 0.0, 1.0, 0.0, -1.0, 0.0, 1.0, 0.0, 0.0));
     for axis in [
         Vec3::x(),
         Vec3::y(),
@@ -520,7 +524,7 @@ fn test_rotations(rng: &mut TestRng) -> Vec<Mat3> {
     out
 }
 
-/// `lane_quat`, over `f64` and over 4 lanes, has the bits of nalgebra's quaternion
+/// `lane_quat`, over `f64` and over 2, 4 and 8 lanes, has the bits of nalgebra's quaternion
 /// operations (`matrix_to_quat`, the Hamilton product, conjugate, dot, the sign choices,
 /// `rotation_vector`) on each lane, for every case of the rotation-to-quaternion
 /// conversion, the lanes taking one case or several.
@@ -553,54 +557,69 @@ fn lane_quaternions_have_the_bits_of_nalgebra_on_every_lane() {
     );
     rots.extend(sorted);
     let refs: Vec<Quat> = (0..rots.len()).map(|_| rng.quat()).collect();
-    for (chunk, refs) in rots.chunks_exact(4).zip(refs.chunks_exact(4)) {
-        let m4 = Mat3::<Lanes<4>>::from_fn(|r, c| Lanes(std::array::from_fn(|k| chunk[k][(r, c)])));
-        let r4 = quat_gather::<Lanes<4>>(|k| refs[k]);
-        let q4 = lane_quat::from_rotation(&m4);
-        let e4 = lane_quat::mul(&r4, &lane_quat::conjugate(&q4));
-        for k in 0..4 {
+    check_lane_quats::<2>(&rots, &refs);
+    check_lane_quats::<4>(&rots, &refs);
+    check_lane_quats::<8>(&rots, &refs);
+    // One run: the generic code over f64 (its conversion is nalgebra's own, by a branch).
+    for (m, r) in rots.iter().zip(&refs) {
+        let q = matrix_to_quat(m);
+        let scalar = [
+            (
+                "rotation_vector",
+                text(&lane_quat::rotation_vector(&q)),
+                text(&rotation_vector(&q)),
+            ),
+            (
+                "same_hemisphere",
+                text(&lane_quat::same_hemisphere(&q, r)),
+                text(&same_hemisphere(q, r)),
+            ),
+            (
+                "mul, conjugate",
+                text(&lane_quat::mul(r, &lane_quat::conjugate(&q))),
+                text(&(r * q.conjugate())),
+            ),
+        ];
+        for (what, a, b) in &scalar {
+            assert_eq!(a, b, "{what} of {m:?} (one run)");
+        }
+    }
+}
+
+/// `lane_quat` over `L` lanes against nalgebra on each lane, `rots` taken `L` at a time.
+fn check_lane_quats<const L: usize>(rots: &[Mat3], refs: &[Quat]) {
+    use coopsim_sim::dynamics::spatial::lane_quat;
+    for (chunk, refs) in rots.chunks_exact(L).zip(refs.chunks_exact(L)) {
+        let ml = Mat3::<Lanes<L>>::from_fn(|r, c| Lanes(std::array::from_fn(|k| chunk[k][(r, c)])));
+        let rl = quat_gather::<Lanes<L>>(|k| refs[k]);
+        let ql = lane_quat::from_rotation(&ml);
+        let el = lane_quat::mul(&rl, &lane_quat::conjugate(&ql));
+        for k in 0..L {
             let (m, r) = (&chunk[k], &refs[k]);
             let q = matrix_to_quat(m);
             let e = r * q.conjugate();
             let lanes = [
-                ("from_rotation", text(&quat_lane(&q4, k)), text(&q)),
-                ("mul, conjugate", text(&quat_lane(&e4, k)), text(&e)),
-                ("dot", text(&lane_quat::dot(&q4, &r4).0[k]), text(&q.dot(r))),
+                ("from_rotation", text(&quat_lane(&ql, k)), text(&q)),
+                ("mul, conjugate", text(&quat_lane(&el, k)), text(&e)),
+                ("dot", text(&lane_quat::dot(&ql, &rl).0[k]), text(&q.dot(r))),
                 (
                     "positive_scalar",
-                    text(&quat_lane(&lane_quat::positive_scalar(&e4), k)),
+                    text(&quat_lane(&lane_quat::positive_scalar(&el), k)),
                     text(&positive_scalar(e)),
                 ),
                 (
                     "same_hemisphere",
-                    text(&quat_lane(&lane_quat::same_hemisphere(&q4, &r4), k)),
+                    text(&quat_lane(&lane_quat::same_hemisphere(&ql, &rl), k)),
                     text(&same_hemisphere(q, r)),
                 ),
                 (
                     "rotation_vector",
-                    text(&lane_of(&lane_quat::rotation_vector(&q4), k)),
+                    text(&lane_of(&lane_quat::rotation_vector(&ql), k)),
                     text(&rotation_vector(&q)),
                 ),
             ];
-            let scalar = [
-                (
-                    "from_rotation",
-                    text(&lane_quat::from_rotation(m)),
-                    text(&q),
-                ),
-                (
-                    "rotation_vector",
-                    text(&lane_quat::rotation_vector(&q)),
-                    text(&rotation_vector(&q)),
-                ),
-                (
-                    "same_hemisphere",
-                    text(&lane_quat::same_hemisphere(&q, r)),
-                    text(&same_hemisphere(q, r)),
-                ),
-            ];
-            for (what, a, b) in lanes.iter().chain(&scalar) {
-                assert_eq!(a, b, "{what} of {m:?} (lane {k})");
+            for (what, a, b) in &lanes {
+                assert_eq!(a, b, "{what} of {m:?} (lane {k} of {L})");
             }
         }
     }

@@ -7,9 +7,11 @@
 //! (IEEE 754), so they give the same bits as the scalar run, and the compiler turns the
 //! lane loops into SIMD instructions (SSE2/AVX on x86-64, simd128 in wasm32). Sine and
 //! cosine are our own branch-free arithmetic ([`trig`]), the same in a lane as in a scalar
-//! run. The few operations with no exact vector form (the branchy rotation-matrix to
-//! quaternion conversion) are evaluated lane by lane with the scalar code ([`Real::lane`],
-//! [`Real::gather`]), so every lane equals its scalar run bit for bit.
+//! run. Branchy operations take their branches as masks (the rotation-to-quaternion
+//! conversion and the quaternion signs, [`crate::dynamics::spatial::lane_quat`]); the few
+//! with no exact vector form (`atan2`, and sine and cosine beyond their reduced range) are
+//! evaluated lane by lane with the scalar code ([`Real::lane`], [`Real::from_lanes`]), so
+//! every lane equals its scalar run bit for bit.
 //!
 //! Per-lane decisions are masks, not branches: [`Real::not_above`] returns one bit per
 //! lane (a failed Cholesky pivot in [`crate::dynamics::cholesky`]).
@@ -94,8 +96,8 @@ pub fn quat_lane<T: Real>(q: &Quaternion<T>, k: usize) -> Quaternion<f64> {
     Quaternion::from(lane_of(&q.coords, k))
 }
 
-/// The quaternion whose lane `k` is `f(k)` (quaternion algebra runs per lane in `f64`:
-/// its sign choices are per-lane decisions).
+/// The quaternion whose lane `k` is `f(k)` (lanes gathered from single runs' values; the
+/// hot path's quaternion algebra runs in lanes, [`crate::dynamics::spatial::lane_quat`]).
 #[inline(always)]
 pub fn quat_gather<T: Real>(mut f: impl FnMut(usize) -> Quaternion<f64>) -> Quaternion<T> {
     Quaternion::from(T::gather(|k| f(k).coords))
