@@ -2,7 +2,7 @@
 //! internal-force feedback (55)-(56), imperfect gravity compensation (60), and a
 //! zero-torque law for passive tests.
 
-use crate::control::taskspace::EndEffectorSetpoints;
+use crate::control::taskspace::{EndEffectorSetpoints, ee_error_quat};
 use crate::dynamics::arm::{gravity_torque, potential_energy};
 use crate::dynamics::chain::{ChainData, ChainModel};
 use crate::dynamics::spatial::*;
@@ -271,9 +271,10 @@ impl<T: Real> Controller<T> {
         q: &[Quaternion<T>; 2],
     ) -> (Vec12<T>, [Quaternion<T>; 2]) {
         let sp = &self.setpoints;
-        // ee_error_quat (21): Q_d * Q^-1.
-        let q_err_of = |i: usize| lane_quat::mul(&sp.q_d[i], &lane_quat::conjugate(&q[i]));
-        let q_err = [q_err_of(0), q_err_of(1)];
+        let q_err = [
+            ee_error_quat(&sp.q_d[0], &q[0]),
+            ee_error_quat(&sp.q_d[1], &q[1]),
+        ];
         // The vector part (nalgebra stores a quaternion's coordinates as [i, j, k, w]).
         let imag = |q: &Quaternion<T>| Vec3::new(q.coords[0], q.coords[1], q.coords[2]);
         let e = |i: usize| vec6(&(sp.p_d[i] - data.p(i)), &imag(&q_err[i]));

@@ -2,6 +2,7 @@
 //! end-effector errors (21), with unit quaternions (Hamilton product).
 
 use crate::dynamics::spatial::*;
+use nalgebra::Quaternion;
 use std::fmt;
 
 /// Below this |eta_r| the relative rotation is taken as pi, where the absolute
@@ -124,10 +125,11 @@ pub fn ee_error(p_d: &Vec3, q_d: &Quat, p: &Vec3, q: &Quat) -> (Vec6, Quat) {
     (vec6(&(p_d - p), &q_err.imag()), q_err)
 }
 
-/// The orientation part of (21): `Q~_i = Q_id * Q_i^-1`.
+/// The orientation part of (21): `Q~_i = Q_id * Q_i^-1`, over the scalar `T` (one run,
+/// or one per lane: [`lane_quat`] has nalgebra's bits on each lane).
 #[inline]
-pub fn ee_error_quat(q_d: &Quat, q: &Quat) -> Quat {
-    q_d * q.conjugate()
+pub fn ee_error_quat<T: Real>(q_d: &Quaternion<T>, q: &Quaternion<T>) -> Quaternion<T> {
+    lane_quat::mul(q_d, &lane_quat::conjugate(q))
 }
 
 /// Absolute orientation error angle: angle of `Q_ad * Q_a^-1`, in [0, pi].
