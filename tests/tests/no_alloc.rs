@@ -1,19 +1,27 @@
 //! The hot path allocates nothing: one closed-loop evaluation and one integration step of
-//! every built-in arm pair, counted by a global allocator that records each allocation.
+//! every built-in arm pair, counted by a global allocator that records each allocation of
+//! the thread that makes it. Per thread: the test harness's main thread, waiting for the
+//! test on a channel, can allocate meanwhile (its waiter registrations), which a
+//! process-wide count saw once on a loaded machine (4 allocations in 199 steps, in
+//! `scripts/test.sh`; the same binary alone counted 0).
 
 use coopsim_sim::Simulation;
 use coopsim_sim::dynamics::chain::ChainData;
 use coopsim_tests::preset;
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// Allocations made by this thread (a const initialiser: reading it allocates nothing).
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // `try_with`: a thread's last allocations may come after its locals are gone.
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
         // SAFETY: forwarded unchanged to the system allocator.
         unsafe { System.alloc(layout) }
     }
@@ -41,13 +49,13 @@ fn evaluation_and_step_allocate_nothing() {
         // Warm up (nothing lazy is expected, but measure the steady loop only).
         let eval = sim.evaluate_at(&x, &mut cstate, 0.0, &mut data).unwrap();
         x = sim.step(&x, &eval, &cstate, 0.0, &mut data).unwrap();
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = ALLOCATIONS.with(Cell::get);
         for n in 1..200 {
             let t = n as f64 * sim.dt;
             let eval = sim.evaluate_at(&x, &mut cstate, t, &mut data).unwrap();
             x = sim.step(&x, &eval, &cstate, t, &mut data).unwrap();
         }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = ALLOCATIONS.with(Cell::get);
         assert_eq!(
             after - before,
             0,
