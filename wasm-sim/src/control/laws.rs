@@ -3,7 +3,7 @@
 //! zero-torque law for passive tests.
 
 use crate::control::taskspace::{EndEffectorSetpoints, ee_error_quat};
-use crate::dynamics::arm::{gravity_torque, potential_energy};
+use crate::dynamics::arm::{gravity_torque_into, potential_energy};
 use crate::dynamics::chain::{ChainData, ChainModel};
 use crate::dynamics::spatial::*;
 use crate::sim::rng::Rng;
@@ -291,6 +291,8 @@ impl<T: Real> Controller<T> {
 
     /// The two parts of g_e-hat = g-hat + J^T W^+ g_o-hat (60): g-hat (joint space) and
     /// W^+ g_o-hat (task space, before J^T); `None` when gravity compensation is off.
+    /// Inlined: returned by value, the pair went through a `memcpy` in the hot path.
+    #[inline(always)]
     fn gravity_parts(
         &self,
         model: &ChainModel,
@@ -299,24 +301,18 @@ impl<T: Real> Controller<T> {
         if !self.gravity.enabled {
             return None;
         }
-        let g = if self.gravity.exact {
-            model.stack(&data.gravity_torque[0], &data.gravity_torque[1])
-        } else {
-            model.stack(
-                &gravity_torque(
-                    &model.arms[0],
-                    &data.kin[0],
-                    &model.gravity,
-                    &self.gravity.link_mass_scale[0],
-                ),
-                &gravity_torque(
-                    &model.arms[1],
-                    &data.kin[1],
-                    &model.gravity,
-                    &self.gravity.link_mass_scale[1],
-                ),
-            )
-        };
+        // Each arm's g-hat written into its rows (stacked from two vectors, it was
+        // copied twice).
+        let mut g = ChainVec::<T>::zeroed();
+        for i in 0..2 {
+            let (arm, rows) = (&model.arms[i], arm_view_mut(&mut g, model.offset(i)));
+            if self.gravity.exact {
+                rows[..arm.n].copy_from_slice(&data.gravity_torque[i].as_slice()[..arm.n]);
+            } else {
+                let scale = &self.gravity.link_mass_scale[i];
+                gravity_torque_into(arm, &data.kin[i], &model.gravity, scale, rows);
+            }
+        }
         let g_o = vec6(
             &(T::lift(&model.gravity) * (-self.gravity.object_mass)),
             &Vec3::zeroed(),
@@ -340,21 +336,27 @@ impl<T: Real> Controller<T> {
         out.q = self.signed_quats(data, state);
         (out.e, out.q_err) = self.errors(data, &out.q);
         let e = &out.e;
-        out.tau = match self.law {
-            ControlLaw::ZeroTorque => ChainVec::zeroed(),
+        match self.law {
+            ControlLaw::ZeroTorque => out.tau = ChainVec::zeroed(),
             ControlLaw::TaskSpace => {
                 // One J^T product for both task-space terms:
-                // J^T (filtered K_p e + W^+ g_o-hat) - K_d qd + g-hat.
+                // J^T (filtered K_p e + W^+ g_o-hat) - K_d qd + g-hat, in place in `out.tau`.
                 let u = self.kp.component_mul(e);
                 let filtered = data.grasp.filter(&self.sigma, &u);
+                let tau = &mut out.tau;
                 match self.gravity_parts(model, data) {
                     Some((g, w_pinv_g_o)) => {
-                        data.j_t(&(filtered + w_pinv_g_o)) - self.kd.component_mul(qd) + g
+                        data.j_t_into(&(filtered + w_pinv_g_o), tau);
+                        *tau -= self.kd.component_mul(qd);
+                        *tau += g;
                     }
-                    None => data.j_t(&filtered) - self.kd.component_mul(qd),
+                    None => {
+                        data.j_t_into(&filtered, tau);
+                        *tau -= self.kd.component_mul(qd);
+                    }
                 }
             }
-        };
+        }
     }
 }
 

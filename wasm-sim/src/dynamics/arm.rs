@@ -76,12 +76,17 @@ impl<T: Real> ArmKinematics<T> {
 /// Forward kinematics: body frames, joint axes and points, tool frame, centres of mass and
 /// inertias in world axes, and the geometric Jacobian `J` (`v = [p_dot; omega] = J q_dot`;
 /// revolute column `[z x (p - o); z]`, prismatic `[z; 0]`).
-pub fn forward_kinematics<T: Real>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinematics<T>) {
+pub fn forward_kinematics<T: Real>(
+    model: &ArmModel,
+    q: &(impl JointValues<T> + ?Sized),
+    kin: &mut ArmKinematics<T>,
+) {
+    let q = q.values();
     with_n!(model.n, N => fk::<T, N>(model, q, kin))
 }
 
 #[inline(always)]
-fn fk<T: Real, const N: usize>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinematics<T>) {
+fn fk<T: Real, const N: usize>(model: &ArmModel, q: &[T; MAX_JOINTS], kin: &mut ArmKinematics<T>) {
     let n = size::<N>(model.n);
     kin.frames[0] = Frame::<T>::lift(&model.base);
     // The sines and cosines of all joints in one pass (in SIMD lanes across the joints for
@@ -115,7 +120,7 @@ fn fk<T: Real, const N: usize>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinem
     });
     let x = if T::LANES > 1 { &kin.frames[n] } else { &x };
     kin.point[n] = x.pos;
-    kin.tool = x.compose(&Frame::lift(&model.tool));
+    x.compose_into(&Frame::lift(&model.tool), &mut kin.tool);
     let p = kin.tool.pos;
     steps!(N, n, j => {
         // A DH joint moves about the z axis of the frame before it; a joint in AxisZ form
@@ -148,28 +153,53 @@ fn fk<T: Real, const N: usize>(model: &ArmModel, q: &JVec<T>, kin: &mut ArmKinem
 pub fn rnea<T: Real>(
     model: &ArmModel,
     kin: &ArmKinematics<T>,
-    qd: &JVec<T>,
-    qdd: &JVec<T>,
+    qd: &(impl JointValues<T> + ?Sized),
+    qdd: &(impl JointValues<T> + ?Sized),
     gravity: &Vec3,
 ) -> (JVec<T>, Vec6<T>) {
-    with_n!(model.n, N => rnea_k::<T, N>(model, kin, qd, qdd, gravity))
+    let mut tau = JVec::<T>::zeroed();
+    let a_tool = rnea_into(model, kin, qd, qdd, gravity, &mut tau);
+    (tau, a_tool)
 }
 
-#[inline(always)]
-fn rnea_k<T: Real, const N: usize>(
+/// [`rnea`] with `tau` written into `tau` (its first n entries; the rest untouched),
+/// returning the tool acceleration: the hot path, with no copy of the result.
+pub fn rnea_into<T: Real>(
     model: &ArmModel,
     kin: &ArmKinematics<T>,
-    qd: &JVec<T>,
-    qdd: &JVec<T>,
+    qd: &(impl JointValues<T> + ?Sized),
+    qdd: &(impl JointValues<T> + ?Sized),
     gravity: &Vec3,
-) -> (JVec<T>, Vec6<T>) {
+    tau: &mut JVec<T>,
+) -> Vec6<T> {
+    let (qd, qdd) = (qd.values(), qdd.values());
+    // The bodies' forces and moments are kept for exactly N joints at a compile-time
+    // size (S = N), so their buffers are written once and never zeroed: zeroed for
+    // MAX_JOINTS, they were about 1 % of a batch's instructions.
+    with_n!(model.n, N => if N > 0 {
+        rnea_k::<T, N, N>(model, kin, qd, qdd, gravity, tau)
+    } else {
+        rnea_k::<T, N, MAX_JOINTS>(model, kin, qd, qdd, gravity, tau)
+    })
+}
+
+/// [`rnea_into`] at size `N` (see [`with_n`]), with room for `S >= n` bodies.
+#[inline(always)]
+fn rnea_k<T: Real, const N: usize, const S: usize>(
+    model: &ArmModel,
+    kin: &ArmKinematics<T>,
+    qd: &[T; MAX_JOINTS],
+    qdd: &[T; MAX_JOINTS],
+    gravity: &Vec3,
+    tau: &mut JVec<T>,
+) -> Vec6<T> {
     let n = size::<N>(model.n);
     let gravity = T::lift(gravity);
     let mut w = Vec3::<T>::zeroed();
     let mut wd = Vec3::<T>::zeroed();
     let mut a = Vec3::<T>::zeroed();
-    let mut force = [Vec3::<T>::zeroed(); MAX_JOINTS];
-    let mut moment = [Vec3::<T>::zeroed(); MAX_JOINTS];
+    let mut force = [Vec3::<T>::zeroed(); S];
+    let mut moment = [Vec3::<T>::zeroed(); S];
     for j in 0..n {
         let z = kin.axis[j];
         let zqd = z * qd[j];
@@ -193,7 +223,6 @@ fn rnea_k<T: Real, const N: usize>(
     }
     let rt = kin.tool.pos - kin.point[n];
     let a_tool = a + wd.cross(&rt) + w.cross(&w.cross(&rt));
-    let mut tau = JVec::<T>::zeroed();
     let mut f = Vec3::<T>::zeroed();
     let mut nm = Vec3::<T>::zeroed();
     steps!(rev N, n, j => {
@@ -206,7 +235,7 @@ fn rnea_k<T: Real, const N: usize>(
             JointType::Prismatic => kin.axis[j].dot(&f),
         };
     });
-    (tau, vec6(&a_tool, &wd))
+    vec6(&a_tool, &wd)
 }
 
 /// Joint-space mass matrix `M(q)` (top-left n x n) by the composite-rigid-body algorithm.
@@ -324,7 +353,21 @@ pub fn gravity_torque<T: Real>(
     gravity: &Vec3,
     mass_scale: &JVec<T>,
 ) -> JVec<T> {
-    with_n!(model.n, N => gravity_k::<T, N>(model, kin, gravity, mass_scale))
+    let mut tau = JVec::<T>::zeroed();
+    gravity_torque_into(model, kin, gravity, mass_scale, &mut tau.data.0[0]);
+    tau
+}
+
+/// [`gravity_torque`] written into the first n entries of `tau` (a [`JVec`]'s storage, or
+/// an arm's window of a stacked vector); the rest untouched.
+pub fn gravity_torque_into<T: Real>(
+    model: &ArmModel,
+    kin: &ArmKinematics<T>,
+    gravity: &Vec3,
+    mass_scale: &JVec<T>,
+    tau: &mut [T; MAX_JOINTS],
+) {
+    with_n!(model.n, N => gravity_k::<T, N>(model, kin, gravity, mass_scale, tau))
 }
 
 #[inline(always)]
@@ -333,10 +376,10 @@ fn gravity_k<T: Real, const N: usize>(
     kin: &ArmKinematics<T>,
     gravity: &Vec3,
     mass_scale: &JVec<T>,
-) -> JVec<T> {
+    tau: &mut [T; MAX_JOINTS],
+) {
     let n = size::<N>(model.n);
     let gravity = &T::lift(gravity);
-    let mut tau = JVec::<T>::zeroed();
     let mut mass = T::zero();
     let mut first = Vec3::<T>::zeroed();
     for j in (0..n).rev() {
@@ -352,7 +395,6 @@ fn gravity_k<T: Real, const N: usize>(
             gravity,
         );
     }
-    tau
 }
 
 /// Potential energy of the bodies in the gravity field, relative to the world origin [J],

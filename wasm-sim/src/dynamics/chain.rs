@@ -92,6 +92,13 @@ impl ChainModel {
         arm_part(v, self.offset(i), self.arms[i].n)
     }
 
+    /// Arm `i`'s part of a stacked joint vector as a view, without a copy (its entries
+    /// past n_i are not zeros: see [`arm_view`]).
+    #[inline]
+    pub fn view<'a, T: Real>(&self, v: &'a ChainVec<T>, i: usize) -> &'a [T; MAX_JOINTS] {
+        arm_view(v, self.offset(i))
+    }
+
     /// `[a; b]` stacked.
     #[inline]
     pub fn stack<T: Real>(&self, a: &JVec<T>, b: &JVec<T>) -> ChainVec<T> {
@@ -164,22 +171,34 @@ impl<T: Real> ChainData<T> {
     pub fn j(&self, x: &ChainVec<T>) -> Vec12<T> {
         let [n1, n2] = self.n;
         stack(
-            &jac_mul(&self.kin[0].jacobian, &arm_part(x, 0, n1), n1),
-            &jac_mul(&self.kin[1].jacobian, &arm_part(x, n1, n2), n2),
+            &jac_mul(&self.kin[0].jacobian, arm_view(x, 0), n1),
+            &jac_mul(&self.kin[1].jacobian, arm_view(x, n1), n2),
         )
     }
 
     /// `J^T y` for a stacked 12-vector of wrenches: a stacked joint vector.
     #[inline]
     pub fn j_t(&self, y: &Vec12<T>) -> ChainVec<T> {
-        let [a, b] = halves(y);
-        let [n1, n2] = self.n;
-        stack_arms(
-            &jac_t_mul(&self.kin[0].jacobian, &a, n1),
-            n1,
-            &jac_t_mul(&self.kin[1].jacobian, &b, n2),
-            n2,
-        )
+        let mut out = ChainVec::<T>::zeroed();
+        self.j_t_into(y, &mut out);
+        out
+    }
+
+    /// [`Self::j_t`] written into `out` (all of it: the rows past n_1 + n_2 zeroed).
+    /// Each arm's rows are written in place: stacked from two products and returned,
+    /// they were copied three times.
+    pub fn j_t_into(&self, y: &Vec12<T>, out: &mut ChainVec<T>) {
+        let halves = halves(y);
+        let mut offset = 0;
+        for i in 0..2 {
+            let n = self.n[i];
+            let rows = arm_view_mut(out, offset);
+            with_n!(n, N => jac_t_mul_into_k::<T, N>(&self.kin[i].jacobian, &halves[i], n, rows));
+            offset += n;
+        }
+        for r in offset..MAX_CHAIN_DOFS {
+            out[r] = T::zero();
+        }
     }
 
     /// Position of tool i [m].
@@ -237,9 +256,12 @@ fn drift_rotation<T: Real>(r2: &Mat3<T>, target: &Mat3<T>) -> Vec3<T> {
 /// Positions stage: forward kinematics, object pose, virtual sticks and drift.
 pub fn update_positions<T: Real>(model: &ChainModel, q: &ChainVec<T>, data: &mut ChainData<T>) {
     data.n = model.n();
-    forward_kinematics(&model.arms[0], &model.part(q, 0), &mut data.kin[0]);
-    forward_kinematics(&model.arms[1], &model.part(q, 1), &mut data.kin[1]);
-    data.object = data.kin[0].tool.compose(&Frame::lift(&model.grasps_inv[0]));
+    forward_kinematics(&model.arms[0], model.view(q, 0), &mut data.kin[0]);
+    forward_kinematics(&model.arms[1], model.view(q, 1), &mut data.kin[1]);
+    let (kin, object) = (&data.kin, &mut data.object);
+    kin[0]
+        .tool
+        .compose_into(&Frame::lift(&model.grasps_inv[0]), object);
     let p_o = data.object.pos;
     data.grasp = Grasp::new(data.kin[0].tool.pos - p_o, data.kin[1].tool.pos - p_o);
     let target = data.object.compose(&Frame::lift(&model.grasps[1]));
@@ -254,8 +276,8 @@ pub fn update_dynamics<T: Real>(model: &ChainModel, qd: &ChainVec<T>, data: &mut
     for i in 0..2 {
         let arm = &model.arms[i];
         let kin = &data.kin[i];
-        let qd_i = model.part(qd, i);
-        data.v_ee[i] = jac_mul(&kin.jacobian, &qd_i, arm.n);
+        let qd_i = model.view(qd, i);
+        data.v_ee[i] = jac_mul(&kin.jacobian, qd_i, arm.n);
         mass_matrix_and_gravity_into(
             arm,
             kin,
@@ -263,9 +285,8 @@ pub fn update_dynamics<T: Real>(model: &ChainModel, qd: &ChainVec<T>, data: &mut
             &mut data.mass[i],
             &mut data.gravity_torque[i],
         );
-        let (bias, jdot_qd) = rnea(arm, kin, &qd_i, &JVec::<T>::zeroed(), &model.gravity);
-        data.bias[i] = bias;
-        data.jdot_qd[i] = jdot_qd;
+        let zero = [T::zero(); MAX_JOINTS];
+        data.jdot_qd[i] = rnea_into(arm, kin, qd_i, &zero, &model.gravity, &mut data.bias[i]);
     }
     data.v_o = data.grasp.g_inv_t(0, &data.v_ee[0]);
     data.drift_rate = data.v_ee[1] - data.grasp.g_t(1, &data.v_o);
@@ -473,7 +494,7 @@ impl<T: Real> ChainFactor<T> {
         let mut a = Mat6::<T>::zeroed();
         for i in 0..2 {
             let (mass, jac) = (&data.mass[i], &data.kin[i].jacobian);
-            let (block, factored) = with_n!(n[i], N => {
+            let factored = with_n!(n[i], N => {
                 // Arm i's J_ci^T into U_i's storage (and arm 1's M_1'), then its blocks.
                 let mass = if i == 0 {
                     carry_object::<T, N>(
@@ -496,9 +517,8 @@ impl<T: Real> ChainFactor<T> {
                     }
                     mass
                 };
-                arm_blocks::<T, N>(&mut self.chol_m[i], &mut self.l_inv_jt[i], mass, n[i])
+                arm_blocks::<T, N>(&mut self.chol_m[i], &mut self.l_inv_jt[i], mass, n[i], &mut a)
             });
-            a += block;
             if let Err(e) = factored {
                 let chol = self.chol_m[i];
                 self.record_faults(e.lanes, |k| SingularChain::MassMatrix {
@@ -512,8 +532,10 @@ impl<T: Real> ChainFactor<T> {
         }
         self.rhs_const = -gamma_c;
         for i in 0..2 {
-            let f = T::lift(&model.arms[i].friction).component_mul(&model.part(qd, i));
-            self.passive[i] = data.bias[i] + f;
+            let (friction, qd_i) = (&model.arms[i].friction, model.view(qd, i));
+            for j in 0..n[i] {
+                self.passive[i][j] = data.bias[i][j] + T::splat(friction[j]) * qd_i[j];
+            }
         }
         self.passive[0] -= jac_t_mul(&data.kin[0].jacobian, &data.grasp.g_inv(0, &f_o), n[0]);
         self.gamma1 = gamma[0];
@@ -557,37 +579,38 @@ impl<T: Real> ChainFactor<T> {
 
     /// [`Self::solve`] written into `out` (the hot path: no copy of the result).
     pub fn solve_into(&self, data: &ChainData<T>, tau: &ChainVec<T>, out: &mut ChainAccel<T>) {
-        // In place, arm by arm: measured, the arms' parts of tau and of qdd built and
-        // stacked as values were most of the solve's copies.
+        // In place, arm by arm, in the arms' windows of `out.qdd`: measured, the arms'
+        // parts of tau and of qdd built and stacked as values were most of the solve's
+        // copies. The kernels read and write an arm's first n_i entries only.
         let [n1, n2] = data.n;
         let offsets = [0, n1];
-        let mut z = [JVec::<T>::zeroed(); 2];
         let mut rhs = self.rhs_const;
         for i in 0..2 {
             let n = data.n[i];
             // z_i = L_i^-1 (tau_i - b_i'), and
             // U_i^T z_i = J_ci M_i^-1 (tau_i - b_i') into the right-hand side.
+            let z = arm_view_mut(&mut out.qdd, offsets[i]);
             for j in 0..n {
-                z[i][j] = tau[offsets[i] + j] - self.passive[i][j];
+                z[j] = tau[offsets[i] + j] - self.passive[i][j];
             }
             rhs += with_n!(n, N => {
-                self.chol_m[i].forward::<N>(&mut z[i].data.0[0]);
-                jact_t_mul_k::<T, N>(&self.l_inv_jt[i], &z[i], n)
+                self.chol_m[i].forward::<N>(z);
+                jact_t_mul_k::<T, N>(&self.l_inv_jt[i], z, n)
             });
         }
         // (J_c M'^-1 J_c^T) h_2 = J_c M'^-1 (tau - b') - gamma_c.
         let h2 = self.chol_a.solve(&rhs);
         // qdd_i = L_i^-T (z_i - U_i h_2).
-        let mut qdd_arm = [JVec::<T>::zeroed(); 2];
-        for (i, qdd) in qdd_arm.iter_mut().enumerate() {
+        for i in 0..2 {
             let n = data.n[i];
+            let qdd = arm_view_mut(&mut out.qdd, offsets[i]);
             with_n!(n, N => {
-                *qdd = z[i] - jact_mul_k::<T, N>(&self.l_inv_jt[i], &h2, n);
-                self.chol_m[i].backward::<N>(&mut qdd.data.0[0]);
+                let u_h2 = jact_mul_k::<T, N>(&self.l_inv_jt[i], &h2, n);
+                for j in 0..n {
+                    qdd[j] = qdd[j] - u_h2[j];
+                }
+                self.chol_m[i].backward::<N>(qdd);
             });
-            for j in 0..n {
-                out.qdd[offsets[i] + j] = qdd[j];
-            }
         }
         for r in n1 + n2..MAX_CHAIN_DOFS {
             out.qdd[r] = T::zero();
@@ -595,7 +618,7 @@ impl<T: Real> ChainFactor<T> {
         // The object moves with arm 1, and h_1 balances what is left of its Newton-Euler
         // equation M_o vo_dot = W h + b_o.
         let grasp = &data.grasp;
-        let a1 = jac_mul(&data.kin[0].jacobian, &qdd_arm[0], n1) - self.gamma1;
+        let a1 = jac_mul(&data.kin[0].jacobian, arm_view(&out.qdd, 0), n1) - self.gamma1;
         out.vo_dot = grasp.g_inv_t(0, &a1);
         let m_vo_dot = vec6(
             &(lin(&out.vo_dot) * T::splat(self.object_mass)),
@@ -609,22 +632,24 @@ impl<T: Real> ChainFactor<T> {
 /// An arm's blocks of the factorisation, with its size `N` fixed at compile time (see
 /// [`with_n`]): `M_i = L_i L_i^T` into `chol` and, in place of the `J_ci^T` that `u` holds
 /// (n_i x 6, the transposed rows of the arm's constraint Jacobian `J_ci`), `U_i = L_i^-1
-/// J_ci^T` (column by column); returns `J_ci M_i^-1 J_ci^T = U_i^T U_i` with the
-/// factorisation's outcome (a failed lane's blocks are meaningless, never used). For arm
-/// 1, `M_i` and `J_ci` are those of [`carry_object`].
+/// J_ci^T` (column by column); adds `J_ci M_i^-1 J_ci^T = U_i^T U_i` to `a` and returns
+/// the factorisation's outcome (a failed lane's blocks are meaningless, never used). For
+/// arm 1, `M_i` and `J_ci` are those of [`carry_object`].
 #[inline(always)]
 fn arm_blocks<T: Real, const N: usize>(
     chol: &mut Cholesky<MAX_JOINTS, T>,
     u: &mut JacT<T>,
     mass: &JMat<T>,
     n: usize,
-) -> (Mat6<T>, Result<(), NotPositiveDefinite>) {
+    a: &mut Mat6<T>,
+) -> Result<(), NotPositiveDefinite> {
     let n = size::<N>(n);
     let factored = chol.factor::<N>(mass, n);
     for c in 0..6 {
         chol.forward::<N>(column_array(u, c));
     }
-    (jact_gram_k::<T, N>(u, n), factored)
+    jact_gram_add_k::<T, N>(u, n, a);
+    factored
 }
 
 /// Arm 1 carrying the object (see [`ChainFactor::update`]), size `N` fixed at compile time:

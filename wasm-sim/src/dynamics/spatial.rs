@@ -51,6 +51,43 @@ pub type JacT<T = f64> = SMatrix<T, MAX_JOINTS, 6>;
 /// Stacked joint-space vector of both arms: `[q_1 (n_1); q_2 (n_2)]`, then zeros.
 pub type ChainVec<T = f64> = SVector<T, MAX_CHAIN_DOFS>;
 
+/// One arm's joint values as the kernels read them: [`MAX_JOINTS`] entries, the first n
+/// used. A [`JVec`], or an arm's window of a stacked [`ChainVec`] ([`arm_view`]), which the
+/// closed chain passes without copying the arm's part out (measured: those copies were
+/// about 1.5 % of a batch's instructions).
+pub trait JointValues<T> {
+    fn values(&self) -> &[T; MAX_JOINTS];
+}
+
+impl<T: nalgebra::Scalar> JointValues<T> for JVec<T> {
+    #[inline(always)]
+    fn values(&self) -> &[T; MAX_JOINTS] {
+        &self.data.0[0]
+    }
+}
+
+impl<T> JointValues<T> for [T; MAX_JOINTS] {
+    #[inline(always)]
+    fn values(&self) -> &[T; MAX_JOINTS] {
+        self
+    }
+}
+
+/// The [`MAX_JOINTS`] entries of a stacked chain vector from `offset` (arm 2's from n_1;
+/// `offset` is clamped to [`MAX_JOINTS`], the most n_1 can be): an arm's part as a view.
+/// Unlike [`arm_part`], the entries past the arm's n are the next arm's or zeros, not
+/// zeros: for kernels that read the first n only.
+#[inline(always)]
+pub fn arm_view<T: nalgebra::Scalar>(v: &ChainVec<T>, offset: usize) -> &[T; MAX_JOINTS] {
+    let all: &[T; MAX_CHAIN_DOFS] = &v.data.0[0];
+    let (_, rest) = all.split_at(offset.min(MAX_JOINTS));
+    match rest.first_chunk::<MAX_JOINTS>() {
+        Some(window) => window,
+        // MAX_CHAIN_DOFS - MAX_JOINTS >= MAX_JOINTS entries are always left.
+        None => unreachable!("a chain vector holds MAX_JOINTS entries past any offset"),
+    }
+}
+
 /// Evaluates `$body` with the const `$N` set to `$n` for the common arm sizes (6 and 7
 /// joints) and to 0 otherwise. A kernel generic over `const N` that reads its size as
 /// `let n = if N == 0 { n } else { N };` is then compiled once per common size with its
@@ -141,12 +178,17 @@ pub(crate) const fn step<const N: usize>(k: usize) -> usize {
 
 /// `J x` for the first `n` joints (6 task-space rows).
 #[inline]
-pub fn jac_mul<T: Real>(j: &Jac<T>, x: &JVec<T>, n: usize) -> Vec6<T> {
+pub fn jac_mul<T: Real>(j: &Jac<T>, x: &(impl JointValues<T> + ?Sized), n: usize) -> Vec6<T> {
+    let x = x.values();
     with_n!(n, N => jac_mul_k::<T, N>(j, x, n))
 }
 
 #[inline(always)]
-pub(crate) fn jac_mul_k<T: Real, const N: usize>(j: &Jac<T>, x: &JVec<T>, n: usize) -> Vec6<T> {
+pub(crate) fn jac_mul_k<T: Real, const N: usize>(
+    j: &Jac<T>,
+    x: &[T; MAX_JOINTS],
+    n: usize,
+) -> Vec6<T> {
     let n = size::<N>(n);
     // Column form (vectorises over the rows); each entry sums in order of k.
     let mut y: Vec6<T> = j.fixed_view::<6, 1>(0, 0) * x[0];
@@ -164,8 +206,20 @@ pub fn jac_t_mul<T: Real>(j: &Jac<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
 
 #[inline(always)]
 pub(crate) fn jac_t_mul_k<T: Real, const N: usize>(j: &Jac<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
-    let n = size::<N>(n);
     let mut out = JVec::<T>::zeroed();
+    jac_t_mul_into_k::<T, N>(j, y, n, &mut out.data.0[0]);
+    out
+}
+
+/// `J^T y` written into the first n entries of `out` (the rest untouched).
+#[inline(always)]
+pub(crate) fn jac_t_mul_into_k<T: Real, const N: usize>(
+    j: &Jac<T>,
+    y: &Vec6<T>,
+    n: usize,
+    out: &mut [T; MAX_JOINTS],
+) {
+    let n = size::<N>(n);
     for c in 0..n {
         let mut s = j[(0, c)] * y[0];
         for k in 1..6 {
@@ -173,7 +227,6 @@ pub(crate) fn jac_t_mul_k<T: Real, const N: usize>(j: &Jac<T>, y: &Vec6<T>, n: u
         }
         out[c] = s;
     }
-    out
 }
 
 /// `J B` for an n x 6 `B`: a 6 x 6 matrix.
@@ -196,27 +249,31 @@ pub(crate) fn jac_mul_mat_k<T: Real, const N: usize>(j: &Jac<T>, b: &JacT<T>, n:
     out
 }
 
-/// `B^T B` for an n x 6 `B`: the symmetric 6 x 6 Gram matrix of its columns (21 sums).
+/// `out += B^T B` for an n x 6 `B` and a symmetric `out`: the 6 x 6 Gram matrix of its
+/// columns (21 sums), each entry added as `out_rc + s` (the bits of `out + B^T B`).
 #[inline(always)]
-pub(crate) fn jact_gram_k<T: Real, const N: usize>(b: &JacT<T>, n: usize) -> Mat6<T> {
+pub(crate) fn jact_gram_add_k<T: Real, const N: usize>(b: &JacT<T>, n: usize, out: &mut Mat6<T>) {
     let n = size::<N>(n);
-    let mut out = Mat6::<T>::zeroed();
     for c in 0..6 {
         for r in c..6 {
             let mut s = b[(0, r)] * b[(0, c)];
             for k in 1..n {
                 s += b[(k, r)] * b[(k, c)];
             }
-            out[(r, c)] = s;
-            out[(c, r)] = s;
+            let v = out[(r, c)] + s;
+            out[(r, c)] = v;
+            out[(c, r)] = v;
         }
     }
-    out
 }
 
 /// `B^T x` for an n x 6 `B` and an n-vector: a 6-vector.
 #[inline(always)]
-pub(crate) fn jact_t_mul_k<T: Real, const N: usize>(b: &JacT<T>, x: &JVec<T>, n: usize) -> Vec6<T> {
+pub(crate) fn jact_t_mul_k<T: Real, const N: usize>(
+    b: &JacT<T>,
+    x: &[T; MAX_JOINTS],
+    n: usize,
+) -> Vec6<T> {
     let n = size::<N>(n);
     Vec6::<T>::from_fn(|c, _| {
         let mut s = b[(0, c)] * x[0];
@@ -329,6 +386,20 @@ pub fn rotate_symmetric<T: Real>(r: &Mat3<T>, i: &Mat3<T>) -> Mat3<T> {
 #[inline]
 pub fn dot_n<T: Real, const C: usize>(a: &SVector<T, C>, b: &SVector<T, C>, n: usize) -> T {
     a.rows(0, n).dot(&b.rows(0, n))
+}
+
+/// [`arm_view`], mutable: for kernels that write an arm's first n entries in place.
+#[inline(always)]
+pub fn arm_view_mut<T: nalgebra::Scalar>(
+    v: &mut ChainVec<T>,
+    offset: usize,
+) -> &mut [T; MAX_JOINTS] {
+    let all: &mut [T; MAX_CHAIN_DOFS] = &mut v.data.0[0];
+    let (_, rest) = all.split_at_mut(offset.min(MAX_JOINTS));
+    match rest.first_chunk_mut::<MAX_JOINTS>() {
+        Some(window) => window,
+        None => unreachable!("a chain vector holds MAX_JOINTS entries past any offset"),
+    }
 }
 
 /// Arm `i`'s part of a stacked chain vector (`offset` = n_1 for arm 2, 0 for arm 1).
@@ -448,6 +519,14 @@ impl<T: Real> Frame<T> {
             rot: mul3(&self.rot, &other.rot),
             pos: self.pos + mul3v(&self.rot, &other.pos),
         }
+    }
+
+    /// [`Self::compose`] written into `out` (for lanes, a frame is 12 vectors: returned
+    /// as a value into a field it went through a `memcpy`).
+    #[inline]
+    pub fn compose_into(&self, other: &Frame<T>, out: &mut Frame<T>) {
+        out.rot = mul3(&self.rot, &other.rot);
+        out.pos = self.pos + mul3v(&self.rot, &other.pos);
     }
 
     #[inline]
