@@ -176,10 +176,10 @@ pub fn rnea_into<T: Real>(
     // The bodies' forces and moments are kept for exactly N joints at a compile-time
     // size (S = N), so their buffers are written once and never zeroed: zeroed for
     // MAX_JOINTS, they were about 1 % of a batch's instructions.
-    with_n!(model.n, N => if N > 0 {
-        rnea_k::<T, N, N>(model, kin, qd, qdd, gravity, tau)
-    } else {
+    with_n!(model.n, N => if N == 0 {
         rnea_k::<T, N, MAX_JOINTS>(model, kin, qd, qdd, gravity, tau)
+    } else {
+        rnea_k::<T, N, N>(model, kin, qd, qdd, gravity, tau)
     })
 }
 

@@ -607,7 +607,7 @@ impl<T: Real> ChainFactor<T> {
             with_n!(n, N => {
                 let u_h2 = jact_mul_k::<T, N>(&self.l_inv_jt[i], &h2, n);
                 for j in 0..n {
-                    qdd[j] = qdd[j] - u_h2[j];
+                    qdd[j] -= u_h2[j];
                 }
                 self.chol_m[i].backward::<N>(qdd);
             });
