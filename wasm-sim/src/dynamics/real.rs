@@ -280,6 +280,40 @@ impl<const L: usize> Lanes<L> {
     }
 }
 
+/// Bit k set where `test(a_k, b_k)` holds: SIMD compares and a movemask per 4 lanes
+/// (`four`), then per 2 (`two`), then lane by lane (`one`); the three must be the same
+/// test. Written per lane, the masks compiled to a scalar compare, a `seta` and a shift
+/// per lane inside the hot functions (measured: about 2 % of a four-lane batch's
+/// instructions), though not in a function of their own.
+#[inline(always)]
+fn lane_mask<const L: usize>(
+    a: &[f64; L],
+    b: &[f64; L],
+    four: impl Fn(wide::f64x4, wide::f64x4) -> u32,
+    two: impl Fn(wide::f64x2, wide::f64x2) -> u32,
+    one: impl Fn(f64, f64) -> bool,
+) -> u32 {
+    let mut mask = 0;
+    let mut k = 0;
+    while k + 4 <= L {
+        let x = wide::f64x4::new([a[k], a[k + 1], a[k + 2], a[k + 3]]);
+        let y = wide::f64x4::new([b[k], b[k + 1], b[k + 2], b[k + 3]]);
+        mask |= four(x, y) << k;
+        k += 4;
+    }
+    if k + 2 <= L {
+        let x = wide::f64x2::new([a[k], a[k + 1]]);
+        let y = wide::f64x2::new([b[k], b[k + 1]]);
+        mask |= two(x, y) << k;
+        k += 2;
+    }
+    while k < L {
+        mask |= u32::from(one(a[k], b[k])) << k;
+        k += 1;
+    }
+    mask
+}
+
 impl<const L: usize> Default for Lanes<L> {
     #[inline(always)]
     fn default() -> Self {
@@ -393,35 +427,49 @@ impl<const L: usize> Real for Lanes<L> {
     }
     #[inline(always)]
     fn not_above(self, other: Self) -> u32 {
-        let mut mask = 0;
-        for k in 0..L {
-            mask |= u32::from(self.0[k].partial_cmp(&other.0[k]) != Some(Ordering::Greater)) << k;
-        }
-        mask
+        // Not (a > b): also the lanes where either is NaN.
+        !self.above(other) & all_lanes::<Self>()
     }
     #[inline(always)]
     fn above(self, other: Self) -> u32 {
-        let mut mask = 0;
-        for k in 0..L {
-            mask |= u32::from(self.0[k] > other.0[k]) << k;
-        }
-        mask
+        lane_mask(
+            &self.0,
+            &other.0,
+            |a, b| a.simd_gt(b).to_bitmask(),
+            |a, b| a.simd_gt(b).to_bitmask(),
+            |a, b| a > b,
+        )
     }
     #[inline(always)]
     fn finite(self) -> u32 {
-        let mut mask = 0;
-        for k in 0..L {
-            mask |= u32::from(self.0[k].is_finite()) << k;
-        }
-        mask
+        lane_mask(
+            &self.0,
+            &self.0,
+            |a, _| a.is_finite().to_bitmask(),
+            |a, _| a.is_finite().to_bitmask(),
+            |a, _| a.is_finite(),
+        )
     }
     #[inline(always)]
     fn select(mask: u32, a: Self, b: Self) -> Self {
+        // Per 4 (then 2) lanes: the mask's bits spread to lanes and one blend (a branch
+        // per lane before, or a scalar blend).
         let mut out = b.0;
-        for k in 0..L {
+        let mut k = 0;
+        while k + 4 <= L {
+            let bits = wide::u64x4::new([1, 2, 4, 8]);
+            let m = (wide::u64x4::splat(u64::from(mask >> k)) & bits).simd_eq(bits);
+            let x = wide::f64x4::new([a.0[k], a.0[k + 1], a.0[k + 2], a.0[k + 3]]);
+            let y = wide::f64x4::new([b.0[k], b.0[k + 1], b.0[k + 2], b.0[k + 3]]);
+            let r = wide::f64x4::from_bits(m).select(x, y).to_array();
+            out[k..k + 4].copy_from_slice(&r);
+            k += 4;
+        }
+        while k < L {
             if mask & (1 << k) != 0 {
                 out[k] = a.0[k];
             }
+            k += 1;
         }
         Lanes(out)
     }
