@@ -129,14 +129,16 @@ fn fk<T: Real, const N: usize>(model: &ArmModel, q: &[T; MAX_JOINTS], kin: &mut 
             JointGeometry::Dh { .. } => &kin.frames[j],
             JointGeometry::AxisZ { .. } => &kin.frames[j + 1],
         };
-        let (z, o) = (f.rot.column(2).into_owned(), f.pos);
+        let (z, o) = (Vec3::new(f.rot[(0, 2)], f.rot[(1, 2)], f.rot[(2, 2)]), f.pos);
         kin.axis[j] = z;
         kin.point[j] = o;
         let column = match model.joints[j].kind {
             JointType::Revolute => vec6(&z.cross(&(p - o)), &z),
             JointType::Prismatic => vec6(&z, &Vec3::<T>::zeroed()),
         };
-        kin.jacobian.fixed_view_mut::<6, 1>(0, j).copy_from(&column);
+        for r in 0..6 {
+            kin.jacobian[(r, j)] = column[r];
+        }
     });
 }
 

@@ -190,10 +190,17 @@ pub(crate) fn jac_mul_k<T: Real, const N: usize>(
     n: usize,
 ) -> Vec6<T> {
     let n = size::<N>(n);
-    // Column form (vectorises over the rows); each entry sums in order of k.
-    let mut y: Vec6<T> = j.fixed_view::<6, 1>(0, 0) * x[0];
+    // Column form (vectorises over the rows); each entry sums in order of k. Entry by
+    // entry: nalgebra's column views times a scalar went through stack temporaries for
+    // lanes (see `halves`).
+    let mut y = Vec6::<T>::zeroed();
+    for r in 0..6 {
+        y[r] = j[(r, 0)] * x[0];
+    }
     for k in 1..n {
-        y += j.fixed_view::<6, 1>(0, k) * x[k];
+        for r in 0..6 {
+            y[r] += j[(r, k)] * x[k];
+        }
     }
     y
 }
@@ -806,18 +813,22 @@ pub fn frame_from_wire(p: &coopsim_api::Pose) -> Frame {
 /// Splits a stacked 12-vector into its two 6-vector halves.
 #[inline]
 pub fn halves<T: Real>(v: &Vec12<T>) -> [Vec6<T>; 2] {
-    [
-        v.fixed_rows::<6>(0).into_owned(),
-        v.fixed_rows::<6>(6).into_owned(),
-    ]
+    // Entry by entry: nalgebra's `fixed_rows().into_owned()` built the copies through
+    // overlapping stack temporaries (for lanes, a store-forwarding stall per entry:
+    // measured, most of the time of `ChainData::j_t_into`).
+    let half = |o: usize| Vec6::<T>::new(v[o], v[o + 1], v[o + 2], v[o + 3], v[o + 4], v[o + 5]);
+    [half(0), half(6)]
 }
 
 /// Stacks two 6-vectors.
 #[inline]
 pub fn stack<T: Real>(a: &Vec6<T>, b: &Vec6<T>) -> Vec12<T> {
+    // Entry by entry (see `halves`).
     let mut v = Vec12::<T>::zeroed();
-    v.fixed_rows_mut::<6>(0).copy_from(a);
-    v.fixed_rows_mut::<6>(6).copy_from(b);
+    for r in 0..6 {
+        v[r] = a[r];
+        v[6 + r] = b[r];
+    }
     v
 }
 
