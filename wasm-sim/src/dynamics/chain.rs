@@ -511,7 +511,7 @@ impl<T: Real> ChainFactor<T> {
                 } else {
                     let u = &mut self.l_inv_jt[1];
                     for c in 0..6 {
-                        for k in 0..n[1] {
+                        for k in 0..size::<N>(n[1]) {
                             u[(k, c)] = jac[(c, k)];
                         }
                     }
@@ -683,7 +683,8 @@ fn carry_object<T: Real, const N: usize>(
             jc_t[(k, 3 + a)] = iw[a];
         }
     }
-    for c in 0..n {
+    // Columns written out at compile-time n (`steps`), so the triangular `c..n` unrolls.
+    steps!(N, n, c => {
         for rr in c..n {
             let v = jc_t[(rr, 0)] * jc_t[(c, 0)]
                 + jc_t[(rr, 1)] * jc_t[(c, 1)]
@@ -692,7 +693,7 @@ fn carry_object<T: Real, const N: usize>(
             let iw = w[0] * jc_t[(c, 3)] + w[1] * jc_t[(c, 4)] + w[2] * jc_t[(c, 5)];
             m1[(rr, c)] = mass[(rr, c)] + (v * m_o + iw);
         }
-    }
+    });
     for k in 0..n {
         let w = w_of(k);
         let v_o = Vec3::new(jc_t[(k, 0)], jc_t[(k, 1)], jc_t[(k, 2)]);
