@@ -278,16 +278,17 @@ impl<const L: usize> Lanes<L> {
         }
         Lanes(out)
     }
-    /// [`Self::zip`] for an operation SIMD types have: per 4 lanes (`four`), then per 2
-    /// (`two`), then lane by lane (`one`); the three must be the same IEEE operation.
-    /// Written as lane loops, the operations were left to the compiler's vectoriser,
-    /// which in the larger kernels packed entries across lanes (blends and shuffles).
+    /// [`Self::zip`] for an operation SIMD types have: per 4 lanes (`four`), then lane by
+    /// lane (`one`); the two must be the same IEEE operation. Written as lane loops, the
+    /// operations were left to the compiler's vectoriser, which in the larger kernels
+    /// packed entries across lanes (blends and shuffles): measured, four-lane evaluations
+    /// of the PUMA pair -4 % instructions. Pairs of lanes stay loops (measured: per 2
+    /// lanes, two-lane evaluations took 1-3 % more instructions).
     #[inline(always)]
     fn zip_simd(
         self,
         o: Self,
         four: impl Fn(wide::f64x4, wide::f64x4) -> wide::f64x4,
-        two: impl Fn(wide::f64x2, wide::f64x2) -> wide::f64x2,
         one: impl Fn(f64, f64) -> f64,
     ) -> Self {
         let (a, b) = (&self.0, &o.0);
@@ -298,12 +299,6 @@ impl<const L: usize> Lanes<L> {
             let y = wide::f64x4::new([b[k], b[k + 1], b[k + 2], b[k + 3]]);
             out[k..k + 4].copy_from_slice(&four(x, y).to_array());
             k += 4;
-        }
-        if k + 2 <= L {
-            let x = wide::f64x2::new([a[k], a[k + 1]]);
-            let y = wide::f64x2::new([b[k], b[k + 1]]);
-            out[k..k + 2].copy_from_slice(&two(x, y).to_array());
-            k += 2;
         }
         while k < L {
             out[k] = one(a[k], b[k]);
@@ -360,13 +355,13 @@ macro_rules! lane_op {
             type Output = Self;
             #[inline(always)]
             fn $f(self, o: Self) -> Self {
-                self.zip_simd(o, |a, b| a $op b, |a, b| a $op b, |a, b| a $op b)
+                self.zip_simd(o, |a, b| a $op b, |a, b| a $op b)
             }
         }
         impl<const L: usize> $atr for Lanes<L> {
             #[inline(always)]
             fn $af(&mut self, o: Self) {
-                *self = self.zip_simd(o, |a, b| a $op b, |a, b| a $op b, |a, b| a $op b);
+                *self = self.zip_simd(o, |a, b| a $op b, |a, b| a $op b);
             }
         }
     };
