@@ -480,8 +480,8 @@ impl<const L: usize> Real for Lanes<L> {
     }
     #[inline(always)]
     fn select(mask: u32, a: Self, b: Self) -> Self {
-        // Per 4 (then 2) lanes: the mask's bits spread to lanes and one blend (a branch
-        // per lane before, or a scalar blend).
+        // Per 4 lanes: the mask's bits spread to lanes and one blend (a branch per lane
+        // before, or a scalar blend); the rest lane by lane.
         let mut out = b.0;
         let mut k = 0;
         while k + 4 <= L {
@@ -556,6 +556,96 @@ mod tests {
         assert_eq!(la.not_above(lb), 0b1011);
         assert_eq!(f64::NAN.not_above(0.0), 1);
         assert_eq!(1.0.not_above(0.0), 0);
+    }
+
+    /// The masks, `select` and the four operations, whose SIMD paths go per 4 lanes (and
+    /// the masks per 2) with the rest lane by lane, give each lane's `f64` result at every
+    /// width, including the remainders (3, 5, 6, 7 lanes) and the special values: NaN
+    /// (never above, not finite), infinities, signed zeros, subnormals.
+    fn lanes_match_f64_at_width<const L: usize>() {
+        let values = [
+            0.1,
+            f64::NAN,
+            -0.0,
+            f64::INFINITY,
+            -3.5e-310,
+            7.0,
+            f64::NEG_INFINITY,
+            0.0,
+            -2.5,
+            1e300,
+        ];
+        for shift in 0..values.len() {
+            let a: [f64; L] = std::array::from_fn(|k| values[(k + shift) % values.len()]);
+            let b: [f64; L] = std::array::from_fn(|k| values[(3 * k + shift + 1) % values.len()]);
+            let (la, lb) = (Lanes(a), Lanes(b));
+            let bits =
+                |f: &dyn Fn(usize) -> bool| (0..L).fold(0u32, |m, k| m | (u32::from(f(k)) << k));
+            assert_eq!(la.above(lb), bits(&|k| a[k] > b[k]), "above, {L} lanes");
+            assert_eq!(
+                la.not_above(lb),
+                bits(&|k| !(a[k] > b[k])),
+                "not_above, {L} lanes"
+            );
+            assert_eq!(
+                la.finite(),
+                bits(&|k| a[k].is_finite()),
+                "finite, {L} lanes"
+            );
+            for mask in [0u32, 0b1, 0b1010_0101, u32::MAX >> (32 - L), 0b0110_1001] {
+                let s = Lanes::select(mask, la, lb);
+                for k in 0..L {
+                    let want = if mask & (1 << k) != 0 { a[k] } else { b[k] };
+                    assert_eq!(
+                        s.0[k].to_bits(),
+                        want.to_bits(),
+                        "select {mask:b}, lane {k} of {L}"
+                    );
+                }
+            }
+            let ops: [(Lanes<L>, fn(f64, f64) -> f64); 4] = [
+                (la + lb, |x, y| x + y),
+                (la - lb, |x, y| x - y),
+                (la * lb, |x, y| x * y),
+                (la / lb, |x, y| x / y),
+            ];
+            for (i, (got, f)) in ops.iter().enumerate() {
+                for k in 0..L {
+                    let want = f(a[k], b[k]);
+                    // Any NaN is a NaN (the payload of a NaN result is not specified).
+                    let same = got.0[k].to_bits() == want.to_bits()
+                        || (got.0[k].is_nan() && want.is_nan());
+                    assert!(
+                        same,
+                        "operation {i}, lane {k} of {L}: {} against {want}",
+                        got.0[k]
+                    );
+                }
+            }
+            let mut acc = la;
+            acc += lb;
+            acc -= lb;
+            acc *= lb;
+            acc /= lb;
+            for k in 0..L {
+                let want = (((a[k] + b[k]) - b[k]) * b[k]) / b[k];
+                assert!(
+                    acc.0[k].to_bits() == want.to_bits() || (acc.0[k].is_nan() && want.is_nan())
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn masks_select_and_operations_match_f64_at_every_width() {
+        lanes_match_f64_at_width::<1>();
+        lanes_match_f64_at_width::<2>();
+        lanes_match_f64_at_width::<3>();
+        lanes_match_f64_at_width::<4>();
+        lanes_match_f64_at_width::<5>();
+        lanes_match_f64_at_width::<6>();
+        lanes_match_f64_at_width::<7>();
+        lanes_match_f64_at_width::<8>();
     }
 
     #[test]
