@@ -584,7 +584,7 @@ mod tests {
             assert_eq!(la.above(lb), bits(&|k| a[k] > b[k]), "above, {L} lanes");
             assert_eq!(
                 la.not_above(lb),
-                bits(&|k| !(a[k] > b[k])),
+                bits(&|k| a[k].partial_cmp(&b[k]) != Some(Ordering::Greater)),
                 "not_above, {L} lanes"
             );
             assert_eq!(
@@ -603,7 +603,8 @@ mod tests {
                     );
                 }
             }
-            let ops: [(Lanes<L>, fn(f64, f64) -> f64); 4] = [
+            type Op = fn(f64, f64) -> f64;
+            let ops: [(Lanes<L>, Op); 4] = [
                 (la + lb, |x, y| x + y),
                 (la - lb, |x, y| x - y),
                 (la * lb, |x, y| x * y),
