@@ -15,7 +15,7 @@
 // (print media), lab-handout.pdf, lab-figure.svg/.png and lab-progress.json.
 //
 //   COOPSIM_BIN=target/debug/coopsim node web/e2e-labs.mjs
-import { startServer, launchBrowser } from './harness.mjs';
+import { startServer, launchBrowser, openPage } from './harness.mjs';
 import { execFileSync } from 'node:child_process';
 import { writeFileSync, mkdirSync, readFileSync } from 'node:fs';
 import { inflateSync } from 'node:zlib';
@@ -204,7 +204,7 @@ try {
   const consoleErrors = [];
   page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
   page.on('pageerror', (e) => consoleErrors.push(String(e)));
-  await page.goto(`${base}/`);
+  await openPage(page, `${base}/`, { consoleErrors });
   await page.waitForFunction(() => window.coopsimReady === true && window.coopsimLabsReady === true, null, { timeout: TIMEOUT_MS })
     .catch(async (e) => {
       const said = await page.evaluate(() => [window.coopsimReady, window.coopsimLabsReady, document.getElementById('status')?.textContent,
@@ -396,7 +396,7 @@ try {
   await page.emulateMedia({ media: 'screen' });
 
   // Progress kept across a reload.
-  await page.reload();
+  await openPage(page, page.url(), { consoleErrors, navigate: () => page.reload() });
   await page.waitForFunction(() => window.coopsimLabsReady === true && document.getElementById('labs-answer-q1'), null, { timeout: TIMEOUT_MS });
   const kept = await page.inputValue('#labs-answer-q1');
   check('answers are kept in localStorage across a reload', kept === q1.toPrecision(6), kept);

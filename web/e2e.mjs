@@ -12,7 +12,7 @@
 // error with its line). Leaves screenshots in target/e2e/.
 //
 //   COOPSIM_BIN=target/debug/coopsim node web/e2e.mjs
-import { startServer, launchBrowser } from './harness.mjs';
+import { startServer, launchBrowser, openPage } from './harness.mjs';
 import { execFileSync } from 'node:child_process';
 import { get as httpGet } from 'node:http';
 import { writeFileSync, mkdirSync, readFileSync } from 'node:fs';
@@ -163,7 +163,7 @@ try {
     consoleErrors.push(m.text());
   });
   page.on('pageerror', (e) => consoleErrors.push(String(e)));
-  await page.goto(`${base}/`);
+  await openPage(page, `${base}/`, { consoleErrors });
   await page.waitForFunction(() => window.coopsimReady === true, null, { timeout: TIMEOUT_MS });
   const presetCount = await page.locator('#preset option').count();
   check('preset picker lists the presets', presetCount >= 10, `${presetCount} presets`);
@@ -466,7 +466,7 @@ try {
   await urlCaughtUp(page);
   const url = page.url();
   const page2 = await context.newPage();
-  await page2.goto(url);
+  await openPage(page2, url);
   await page2.waitForFunction(() => window.coopsimReady === true, null, { timeout: TIMEOUT_MS });
   const shared = await page2.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
   check('a shared link restores the scenario', JSON.stringify(shared) === JSON.stringify(scenario2));
