@@ -278,3 +278,63 @@ fn dh_advance_and_symmetric_rotation_equal_their_general_forms() {
         }
     }
 }
+
+/// The body frames drawn by the page (`body_frames`, one joint at a time) are the frames
+/// the kinematics steps through without keeping them: at each of the fixtures' 16 states
+/// of the PUMA, the Panda and the UR5, every joint's axis and point are the z axis and
+/// origin of the frame before it (DH) or of its own body frame (AxisZ), and the last
+/// frame composed with the tool is the tool frame, to the last bit (the same operations
+/// on the same numbers; the sines and cosines of all joints at once have the bits of
+/// each joint's).
+#[test]
+fn body_frames_are_the_frames_of_the_kinematics() {
+    use coopsim_sim::model::JointGeometry;
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for name in [
+        "puma560_dynamics.json",
+        "panda_dynamics.json",
+        "ur5_dynamics.json",
+    ] {
+        let fx = fixture_json(name);
+        for (i, c) in fx["cases"].as_array().unwrap().iter().enumerate() {
+            let m = model(&fx, c);
+            let q = jvec(&f64s(&c["q"]));
+            let mut kin = ArmKinematics::default();
+            forward_kinematics(&m, &q, &mut kin);
+            let frames = body_frames(&m, &q);
+            assert_eq!(
+                bits(frames[0].pos.as_slice()),
+                bits(m.base.pos.as_slice()),
+                "{name} case {i}: base"
+            );
+            for j in 0..m.n {
+                let f = match m.joints[j].geometry {
+                    JointGeometry::Dh { .. } => &frames[j],
+                    JointGeometry::AxisZ { .. } => &frames[j + 1],
+                };
+                let at = format!("{name} case {i} joint {j}");
+                assert_eq!(
+                    bits(kin.axis[j].as_slice()),
+                    bits(f.rot.column(2).into_owned().as_slice()),
+                    "{at}: axis"
+                );
+                assert_eq!(
+                    bits(kin.point[j].as_slice()),
+                    bits(f.pos.as_slice()),
+                    "{at}: point"
+                );
+            }
+            let tool = frames[m.n].compose(&m.tool);
+            assert_eq!(
+                bits(kin.tool.pos.as_slice()),
+                bits(tool.pos.as_slice()),
+                "{name} case {i}: tool position"
+            );
+            assert_eq!(
+                bits(kin.tool.rot.as_slice()),
+                bits(tool.rot.as_slice()),
+                "{name} case {i}: tool rotation"
+            );
+        }
+    }
+}

@@ -6,7 +6,7 @@
 //! tool frames of any two chains, for the 3D view, and the initial configuration used).
 //! Nothing here panics on what JavaScript passes in: bad input is an error value.
 
-use crate::dynamics::arm::{ArmKinematics, forward_kinematics};
+use crate::dynamics::arm::{ArmKinematics, body_frames, forward_kinematics};
 use crate::dynamics::chain::{ChainData, update_positions};
 use crate::dynamics::spatial::{Frame, jvec, positive_scalar};
 use crate::labs;
@@ -318,9 +318,11 @@ impl Skeleton {
     /// frame and the tool origin, world [m]: `(n_i + 2) x 3` numbers per arm, arm 1 first.
     pub fn points(&self, q: &[f64]) -> Vec<f64> {
         let mut out = Vec::new();
+        let m = &self.sim.model;
         for (i, kin) in self.kinematics(q).iter().enumerate() {
-            let n = self.sim.model.arms[i].n;
-            for f in kin.frames[..=n].iter().chain(std::iter::once(&kin.tool)) {
+            let (o, n) = (m.offset(i), m.arms[i].n);
+            let frames = body_frames(&m.arms[i], &jvec(q.get(o..o + n).unwrap_or(&[])));
+            for f in frames[..=n].iter().chain(std::iter::once(&kin.tool)) {
                 out.extend_from_slice(f.pos.as_slice());
             }
         }

@@ -9,13 +9,11 @@
 //! numbering), so these are the textbook recursions of Siciliano et al.
 
 use crate::dynamics::spatial::*;
-use crate::model::{ArmModel, JointGeometry, JointType};
+use crate::model::{ArmModel, Body, Joint, JointGeometry, JointType};
 
 /// Kinematic quantities of one arm at one configuration (the "data" of one state).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArmKinematics<T = f64> {
-    /// `frames[0] = X_W_B` (the base); `frames[j + 1] = X_W_j`, the frame of body j.
-    pub frames: [Frame<T>; MAX_JOINTS + 1],
     /// A point on joint j's axis, world [m]; `point[n]` is the last body's frame origin.
     pub point: [Vec3<T>; MAX_JOINTS + 1],
     /// Unit axis of joint j, world.
@@ -33,7 +31,6 @@ pub struct ArmKinematics<T = f64> {
 impl<T: Real> Default for ArmKinematics<T> {
     fn default() -> Self {
         Self {
-            frames: [Frame::identity(); MAX_JOINTS + 1],
             point: [Vec3::zeroed(); MAX_JOINTS + 1],
             axis: [Vec3::zeroed(); MAX_JOINTS],
             tool: Frame::identity(),
@@ -58,7 +55,6 @@ impl<T: Real> ArmKinematics<T> {
     pub fn lane_into(&self, k: usize, n: usize, out: &mut ArmKinematics) {
         let n = n.min(MAX_JOINTS);
         for j in 0..=n {
-            self.frames[j].lane_into(k, &mut out.frames[j]);
             lane_into(&self.point[j], k, &mut out.point[j]);
         }
         for j in 0..n {
@@ -88,7 +84,6 @@ pub fn forward_kinematics<T: Real>(
 #[inline(always)]
 fn fk<T: Real, const N: usize>(model: &ArmModel, q: &[T; MAX_JOINTS], kin: &mut ArmKinematics<T>) {
     let n = size::<N>(model.n);
-    kin.frames[0] = Frame::<T>::lift(&model.base);
     // The sines and cosines of all joints in one pass (in SIMD lanes across the joints for
     // `f64`; N = 0, a size known only at run time, takes them joint by joint).
     let mut angle = [T::zero(); N];
@@ -96,42 +91,42 @@ fn fk<T: Real, const N: usize>(model: &ArmModel, q: &[T; MAX_JOINTS], kin: &mut 
     let (sin, cos) = T::sin_cos_all(&angle);
     // Joint steps written out at compile-time n (`steps`): measured to pay here, in `crba`
     // and in `rnea_k`'s inward pass, not in its outward pass (BENCHMARKS.md, issue 11).
-    // One run keeps the frame in registers from joint to joint. A frame of lanes (12
-    // vectors) is written in place from the one before it: built as a value, it went
-    // through the stack and a `memcpy` per joint.
-    let mut x = kin.frames[0];
+    // The body frames are not kept (only what the dynamics reads is; [`body_frames`]
+    // gives them for drawing). One run keeps the frame in registers from joint to joint.
+    // A frame of lanes (12 vectors) is written in place from the one before it, in a ring
+    // of two on the stack: built as a value, it went through the stack and a `memcpy` per
+    // joint; kept for every body in `ArmKinematics`, it cost a batch the cache misses of
+    // kilobytes written at every evaluation (issue 11).
+    let base = Frame::<T>::lift(&model.base);
+    let mut ring = [base; 2];
+    let mut x = base;
     steps!(N, n, j => {
-        let joint = &model.joints[j];
+        let (joint, body) = (&model.joints[j], &model.bodies[j]);
         if N > 0 && T::LANES > 1 {
-            let (done, rest) = kin.frames.split_at_mut(j + 1);
-            joint.advance_sc_into(&done[j], q[j], sin[j], cos[j], &mut rest[0]);
+            let [a, b] = &mut ring;
+            let (from, to) = if j.is_multiple_of(2) { (a, b) } else { (b, a) };
+            joint.advance_sc_into(from, q[j], sin[j], cos[j], to);
+            body_step(kin, j, joint, body, from, to);
         } else {
+            let before = x;
             x = if N > 0 {
-                joint.advance_sc(&x, q[j], sin[j], cos[j])
+                joint.advance_sc(&before, q[j], sin[j], cos[j])
             } else {
-                joint.advance(&x, q[j])
+                joint.advance(&before, q[j])
             };
-            kin.frames[j + 1] = x;
+            body_step(kin, j, joint, body, &before, &x);
         }
-        let f = if T::LANES > 1 { &kin.frames[j + 1] } else { &x };
-        let body = &model.bodies[j];
-        kin.com[j] = f.transform_point(&T::lift(&body.com));
-        kin.inertia[j] = rotate_symmetric(&f.rot, &T::lift(&body.inertia));
     });
-    let x = if T::LANES > 1 { &kin.frames[n] } else { &x };
-    kin.point[n] = x.pos;
-    x.compose_into(&Frame::lift(&model.tool), &mut kin.tool);
+    let last = if N > 0 && T::LANES > 1 {
+        &ring[n % 2]
+    } else {
+        &x
+    };
+    kin.point[n] = last.pos;
+    last.compose_into(&Frame::lift(&model.tool), &mut kin.tool);
     let p = kin.tool.pos;
     steps!(N, n, j => {
-        // A DH joint moves about the z axis of the frame before it; a joint in AxisZ form
-        // about the z axis of its own body frame (the motion leaves that axis in place).
-        let f = match model.joints[j].geometry {
-            JointGeometry::Dh { .. } => &kin.frames[j],
-            JointGeometry::AxisZ { .. } => &kin.frames[j + 1],
-        };
-        let (z, o) = (Vec3::new(f.rot[(0, 2)], f.rot[(1, 2)], f.rot[(2, 2)]), f.pos);
-        kin.axis[j] = z;
-        kin.point[j] = o;
+        let (z, o) = (kin.axis[j], kin.point[j]);
         let column = match model.joints[j].kind {
             JointType::Revolute => vec6(&z.cross(&(p - o)), &z),
             JointType::Prismatic => vec6(&z, &Vec3::<T>::zeroed()),
@@ -140,6 +135,47 @@ fn fk<T: Real, const N: usize>(model: &ArmModel, q: &[T; MAX_JOINTS], kin: &mut 
             kin.jacobian[(r, j)] = column[r];
         }
     });
+}
+
+/// What joint `j` adds to the kinematics, from the frames before (`X_W_{j-1}`) and after
+/// (`X_W_j`) it: body j's centre of mass and inertia in world axes, and the joint's axis
+/// and a point on it. A DH joint moves about the z axis of the frame before it; a joint
+/// in AxisZ form about the z axis of its own body frame (the motion leaves that axis in
+/// place).
+#[inline(always)]
+fn body_step<T: Real>(
+    kin: &mut ArmKinematics<T>,
+    j: usize,
+    joint: &Joint,
+    body: &Body,
+    before: &Frame<T>,
+    after: &Frame<T>,
+) {
+    kin.com[j] = after.transform_point(&T::lift(&body.com));
+    kin.inertia[j] = rotate_symmetric(&after.rot, &T::lift(&body.inertia));
+    let f = match joint.geometry {
+        JointGeometry::Dh { .. } => before,
+        JointGeometry::AxisZ { .. } => after,
+    };
+    kin.axis[j] = Vec3::new(f.rot[(0, 2)], f.rot[(1, 2)], f.rot[(2, 2)]);
+    kin.point[j] = f.pos;
+}
+
+/// The body frames of one arm at `q`, for drawing: `[X_W_B, X_W_1, .., X_W_n]` (the base,
+/// then the frame of each body; entries past n are the identity). The kinematics does
+/// not keep them ([`ArmKinematics`]): the dynamics needs only the joints' axes and
+/// points, the centres of mass and the tool frame.
+pub fn body_frames(
+    model: &ArmModel,
+    q: &(impl JointValues<f64> + ?Sized),
+) -> [Frame; MAX_JOINTS + 1] {
+    let q = q.values();
+    let mut frames = [Frame::identity(); MAX_JOINTS + 1];
+    frames[0] = model.base;
+    for j in 0..model.n.min(MAX_JOINTS) {
+        frames[j + 1] = model.joints[j].advance(&frames[j], q[j]);
+    }
+    frames
 }
 
 /// Recursive Newton-Euler: `tau = M(q) qdd + C(q, qd) qd + g(q)` (no friction), and the
