@@ -163,6 +163,101 @@ fn a_failed_lane_reports_its_scalar_error_and_spares_the_others() {
     }
 }
 
+/// Both arms' Jacobians made to lose rank in one common direction `y` of the grasp
+/// wrenches (`J_c^T y = 0` with `J_c = [-G_2^T G_1^-T J_1, J_2]`: arm 2's columns
+/// projected off `y`, arm 1's off `G_1^-1 G_2 y`): the 6 x 6 complement `J_c M'^-1 J_c^T`
+/// has rank 5, and its last pivot, at rounding level, must fall below the Cholesky's
+/// tolerance. `data` is the chain data of one run (`f64`).
+fn lose_rank_in_common(data: &mut ChainData, y: &Vec6) {
+    let u = data.grasp.g_inv(0, &data.grasp.g(1, y));
+    for (i, d) in [(0, u), (1, *y)] {
+        let d = d.normalize();
+        let jac = &mut data.kin[i].jacobian;
+        for c in 0..data.n[i] {
+            let col = jac.column(c).into_owned();
+            let off = col - d * d.dot(&col);
+            jac.set_column(c, &off);
+        }
+    }
+}
+
+/// A lane whose chain loses rank in a direction common to both arms (the contact
+/// wrenches undetermined) reports `SingularChain::Constraint`, as its scalar run does,
+/// with the scalar run's message; the other lanes' solves keep their bits.
+#[test]
+fn a_lane_with_a_singular_constraint_reports_it_and_spares_the_others() {
+    let (sim, q, qd) = moving_state("inconsistent_pd", 50);
+    let model = &sim.model;
+    let mut rng = TestRng::new(21);
+    let states: [[ChainVec; 3]; 4] =
+        std::array::from_fn(|_| lane_state(&q, &qd, model.dofs(), &mut rng));
+    let (qs, qds, taus) = (
+        lanes_of(&states.map(|s| s[0])),
+        lanes_of(&states.map(|s| s[1])),
+        lanes_of(&states.map(|s| s[2])),
+    );
+    // A direction mixing force and moment, so that the grasp matrices matter.
+    let y = Vec6::new(0.3, -0.5, 0.8, 0.2, 0.1, -0.4);
+    let bad = 1;
+    let mut data = ChainData::<Lanes<4>>::default();
+    update_positions(model, &qs, &mut data);
+    update_dynamics(model, &qds, &mut data);
+    let mut lane = data.lane(bad);
+    lose_rank_in_common(&mut lane, &y);
+    for i in 0..2 {
+        for c in 0..lane.n[i] {
+            for r in 0..6 {
+                data.kin[i].jacobian[(r, c)].0[bad] = lane.kin[i].jacobian[(r, c)];
+            }
+        }
+    }
+    // The complement really has a null direction: J_c^T y = 0 to rounding.
+    let jc_t_y = [
+        jac_t_mul(
+            &lane.kin[0].jacobian,
+            &lane.grasp.g_inv(0, &lane.grasp.g(1, &y)),
+            lane.n[0],
+        ),
+        jac_t_mul(&lane.kin[1].jacobian, &y, lane.n[1]),
+    ];
+    for v in &jc_t_y {
+        assert!(v.norm() < 1e-14, "J_c^T y = {v:?}");
+    }
+    let err = update_kkt(model, &qds, &mut data).unwrap_err();
+    assert_eq!(err, SingularChain::Constraint);
+    assert_eq!(data.kkt.faults(), 1 << bad);
+    assert_eq!(data.kkt.fault(bad), Some(SingularChain::Constraint));
+
+    let mut scalar = ChainData::default();
+    update_positions(model, &states[bad][0], &mut scalar);
+    update_dynamics(model, &states[bad][1], &mut scalar);
+    lose_rank_in_common(&mut scalar, &y);
+    let scalar_err = update_kkt(model, &states[bad][1], &mut scalar).unwrap_err();
+    assert_eq!(scalar_err, SingularChain::Constraint);
+    let said =
+        coopsim_sim::sim::closed_loop::SimError::singular(model, scalar_err, 0.25).to_string();
+    assert!(
+        said.contains("constraint system is singular") && said.contains("0.25"),
+        "{said}"
+    );
+
+    let accel = data.kkt.solve(&data, &taus);
+    for k in [0, 2, 3] {
+        assert_eq!(data.kkt.fault(k), None);
+        let [q, qd, tau] = &states[k];
+        let mut scalar = ChainData::default();
+        update_positions(model, q, &mut scalar);
+        update_dynamics(model, qd, &mut scalar);
+        update_kkt(model, qd, &mut scalar).unwrap();
+        let expected = scalar.kkt.solve(&scalar, tau);
+        assert_eq!(
+            text(&lane_of(&accel.h, k)),
+            text(&expected.h),
+            "lane {k} beside the lane with the singular constraint"
+        );
+    }
+}
+
 /// Whole trajectories: L runs of one model with different gains, set-points and initial
 /// states, stepped together (`evaluate_lanes_into`, `step_lanes`), equal their scalar
 /// runs (`Simulation::evaluate_at`, `Simulation::step`) in every state and every
