@@ -31,8 +31,10 @@ export function launchBrowser(viewport) {
   return chromium.launchPersistentContext(userDir, {
     executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
     headless: true,
+    // --no-proxy-server: the page is on this machine; a proxy named in the environment
+    // (http_proxy and the like, which Chromium on Linux follows) must not stand between.
     args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-      '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+      '--disable-background-networking', '--disable-component-update', '--disable-sync', '--no-proxy-server'],
     viewport,
   });
 }
