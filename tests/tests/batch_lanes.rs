@@ -116,6 +116,32 @@ fn every_lane_equals_its_scalar_run_panda_ur5() {
     check_lanes::<4>("panda_ur5", 7);
 }
 
+/// Every lane of `data` but `failed` has no fault, and its KKT solve for its torque has
+/// the bits of its scalar run's (`states[k] = [q, qd, tau]`).
+fn assert_other_lanes_exact(
+    model: &ChainModel,
+    data: &ChainData<Lanes<4>>,
+    taus: &ChainVec<Lanes<4>>,
+    states: &[[ChainVec; 3]; 4],
+    failed: usize,
+    what: &str,
+) {
+    let accel = data.kkt.solve(data, taus);
+    for (k, [q, qd, tau]) in states.iter().enumerate().filter(|(k, _)| *k != failed) {
+        assert_eq!(data.kkt.fault(k), None);
+        let mut scalar = ChainData::default();
+        update_positions(model, q, &mut scalar);
+        update_dynamics(model, qd, &mut scalar);
+        update_kkt(model, qd, &mut scalar).unwrap();
+        let expected = scalar.kkt.solve(&scalar, tau);
+        assert_eq!(
+            text(&lane_of(&accel.h, k)),
+            text(&expected.h),
+            "lane {k} beside {what}"
+        );
+    }
+}
+
 /// A lane with a non-finite state fails as its scalar run does (the mass matrix is not
 /// positive definite at its first joint); the other lanes are untouched by it.
 #[test]
@@ -146,21 +172,7 @@ fn a_failed_lane_reports_its_scalar_error_and_spares_the_others() {
         matches!(scalar_err, SingularChain::MassMatrix { arm: 1, .. }),
         "{scalar_err:?}"
     );
-    let accel = data.kkt.solve(&data, &taus);
-    for k in [0, 1, 3] {
-        assert_eq!(data.kkt.fault(k), None);
-        let [q, qd, tau] = &states[k];
-        let mut scalar = ChainData::default();
-        update_positions(model, q, &mut scalar);
-        update_dynamics(model, qd, &mut scalar);
-        update_kkt(model, qd, &mut scalar).unwrap();
-        let expected = scalar.kkt.solve(&scalar, tau);
-        assert_eq!(
-            text(&lane_of(&accel.h, k)),
-            text(&expected.h),
-            "lane {k} beside the failed lane"
-        );
-    }
+    assert_other_lanes_exact(model, &data, &taus, &states, 2, "the failed lane");
 }
 
 /// Both arms' Jacobians made to lose rank in one common direction `y` of the grasp
@@ -241,21 +253,14 @@ fn a_lane_with_a_singular_constraint_reports_it_and_spares_the_others() {
         "{said}"
     );
 
-    let accel = data.kkt.solve(&data, &taus);
-    for k in [0, 2, 3] {
-        assert_eq!(data.kkt.fault(k), None);
-        let [q, qd, tau] = &states[k];
-        let mut scalar = ChainData::default();
-        update_positions(model, q, &mut scalar);
-        update_dynamics(model, qd, &mut scalar);
-        update_kkt(model, qd, &mut scalar).unwrap();
-        let expected = scalar.kkt.solve(&scalar, tau);
-        assert_eq!(
-            text(&lane_of(&accel.h, k)),
-            text(&expected.h),
-            "lane {k} beside the lane with the singular constraint"
-        );
-    }
+    assert_other_lanes_exact(
+        model,
+        &data,
+        &taus,
+        &states,
+        bad,
+        "the lane with the singular constraint",
+    );
 }
 
 /// Whole trajectories: L runs of one model with different gains, set-points and initial
