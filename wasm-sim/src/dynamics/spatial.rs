@@ -192,17 +192,19 @@ pub(crate) fn jac_mul_k<T: Real, const N: usize>(
     let n = size::<N>(n);
     // Column form (vectorises over the rows); each entry sums in order of k. Entry by
     // entry: nalgebra's column views times a scalar went through stack temporaries for
-    // lanes (see `halves`).
-    let mut y = Vec6::<T>::zeroed();
-    for r in 0..6 {
-        y[r] = j[(r, 0)] * x[0];
+    // lanes (see `halves`). The sums are a plain array, returned as a vector at the end:
+    // summed in the vector (bounds-checked indexing), they stayed on the stack for lanes,
+    // a store-forwarding round trip per term (measured: 3 % of a batch's time).
+    let mut y = [T::zero(); 6];
+    for (r, y) in y.iter_mut().enumerate() {
+        *y = j[(r, 0)] * x[0];
     }
     for k in 1..n {
-        for r in 0..6 {
-            y[r] += j[(r, k)] * x[k];
+        for (r, y) in y.iter_mut().enumerate() {
+            *y += j[(r, k)] * x[k];
         }
     }
-    y
+    Vec6::from(y)
 }
 
 /// `J^T y` (n joint rows; the rest zero).
