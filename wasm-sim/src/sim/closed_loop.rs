@@ -307,11 +307,15 @@ fn report_faults(
 /// operations of the textbook formulas, in their order (RK4: `x + (k1 + (k2 + k3) 2 +
 /// k4) dt/6`); no stage state or rate is copied or returned by value (at four lanes each
 /// is 1.3 KB: those copies and the vector temporaries were about 5 % of a batch's time).
-/// All [`MAX_CHAIN_DOFS`] entries are integrated (the chain's and the zeros past them):
-/// loops of a fixed length, which a single run's build vectorises (a loop over the
-/// chain's n_1 + n_2 entries took it 0.5 % more instructions).
+///
+/// `dofs` is the chain's n_1 + n_2. Lanes integrate those entries only; the entries past
+/// them are zero and their rates too, so they stay zero either way. One run integrates
+/// all [`MAX_CHAIN_DOFS`]: loops of a fixed length, which its build vectorises (a loop
+/// over the chain's entries took it 0.5 % more instructions), while for lanes, one
+/// vector per entry, the padding was 40 % of the PUMA pair's work in these loops.
 pub fn integrate_step<T: Real, E>(
     integrator: coopsim_api::Integrator,
+    dofs: usize,
     x: &mut State<T>,
     k1: &Evaluation<T>,
     dt: f64,
@@ -319,13 +323,17 @@ pub fn integrate_step<T: Real, E>(
     mut f: impl FnMut(&State<T>, &mut Evaluation<T>) -> Result<(), E>,
 ) -> Result<(), E> {
     use coopsim_api::Integrator::*;
-    const N: usize = MAX_CHAIN_DOFS;
+    let n = if T::LANES > 1 {
+        dofs.min(MAX_CHAIN_DOFS)
+    } else {
+        MAX_CHAIN_DOFS
+    };
     let two = T::splat(2.0);
     // `xs = x + h k`, k the rates of the stage at `xs` itself (its qd, `e.accel.qdd`,
     // `e.power`): each entry's qd is read before it is overwritten.
     let advance = |xs: &mut State<T>, x: &State<T>, e: &Evaluation<T>, h: f64| {
         let h = T::splat(h);
-        for i in 0..N {
+        for i in 0..n {
             xs.q[i] = x.q[i] + xs.qd[i] * h;
             xs.qd[i] = x.qd[i] + e.accel.qdd[i] * h;
         }
@@ -343,7 +351,7 @@ pub fn integrate_step<T: Real, E>(
             let (mut qd23, mut qdd23, mut power23) = (xs.qd, stage.accel.qdd, stage.power);
             advance(&mut xs, x, stage, dt / 2.0);
             f(&xs, stage)?;
-            for i in 0..N {
+            for i in 0..n {
                 qd23[i] += xs.qd[i];
                 qdd23[i] += stage.accel.qdd[i];
             }
@@ -353,7 +361,7 @@ pub fn integrate_step<T: Real, E>(
             advance(&mut xs, x, stage, dt);
             f(&xs, stage)?;
             let w = T::splat(dt / 6.0);
-            for i in 0..N {
+            for i in 0..n {
                 x.q[i] += (x.qd[i] + qd23[i] * two + xs.qd[i]) * w;
                 x.qd[i] += (k1.accel.qdd[i] + qdd23[i] * two + stage.accel.qdd[i]) * w;
             }
@@ -366,7 +374,7 @@ pub fn integrate_step<T: Real, E>(
             advance(&mut xs, x, k1, dt);
             f(&xs, stage)?;
             let w = T::splat(dt / 2.0);
-            for i in 0..N {
+            for i in 0..n {
                 x.q[i] += (x.qd[i] + xs.qd[i]) * w;
                 x.qd[i] += (k1.accel.qdd[i] + stage.accel.qdd[i]) * w;
             }
@@ -376,7 +384,7 @@ pub fn integrate_step<T: Real, E>(
         }
         SemiImplicitEuler => {
             let dt = T::splat(dt);
-            for i in 0..N {
+            for i in 0..n {
                 let qd = x.qd[i] + k1.accel.qdd[i] * dt;
                 x.q[i] += qd * dt;
                 x.qd[i] = qd;
@@ -407,7 +415,7 @@ pub fn step_lanes<T: Real>(
     stage: &mut Evaluation<T>,
     fail: &mut impl FnMut(usize, SimError),
 ) {
-    let step = integrate_step(integrator, x, eval, dt, stage, |xs, stage| {
+    let step = integrate_step(integrator, model.dofs(), x, eval, dt, stage, |xs, stage| {
         evaluate_lanes_into(model, ctrl, cstate, xs, t, data, stage, fail);
         Ok::<_, std::convert::Infallible>(())
     });

@@ -83,6 +83,7 @@ impl Simulation {
         let mut next = *x;
         integrate_step(
             self.integrator,
+            self.model.dofs(),
             &mut next,
             eval,
             self.dt,
