@@ -212,8 +212,8 @@ pub fn rnea_into<T: Real>(
 ) -> Vec6<T> {
     let (qd, qdd) = (qd.values(), qdd.values());
     // The bodies' forces and moments are kept for exactly N joints at a compile-time
-    // size (S = N), so their buffers are written once and never zeroed: zeroed for
-    // MAX_JOINTS, they were about 1 % of a batch's instructions.
+    // size (S = N), so only those entries are zeroed first: zeroed for MAX_JOINTS, they
+    // were about 1 % of a batch's instructions.
     with_n!(model.n, N => if N == 0 {
         rnea_k::<T, N, MAX_JOINTS>(model, kin, qd, qdd, gravity, tau)
     } else {
@@ -238,7 +238,7 @@ fn rnea_k<T: Real, const N: usize, const S: usize>(
     let mut a = Vec3::<T>::zeroed();
     let mut force = [Vec3::<T>::zeroed(); S];
     let mut moment = [Vec3::<T>::zeroed(); S];
-    for j in 0..n {
+    let mut outward = |j: usize| {
         let z = kin.axis[j];
         let zqd = z * qd[j];
         match model.joints[j].kind {
@@ -258,6 +258,17 @@ fn rnea_k<T: Real, const N: usize, const S: usize>(
         force[j] = (ac - gravity) * T::splat(body.mass);
         let iw = mul3v(&kin.inertia[j], &w);
         moment[j] = mul3v(&kin.inertia[j], &wd) + w.cross(&iw);
+    };
+    // Lanes take the steps written out (`steps`), each a call of `outward`, which the
+    // compiler then keeps as a function: measured, 3 % fewer instructions in the RNEA of
+    // a four-lane batch than the loop (the step inlined into it) or the steps inlined.
+    // One run keeps the loop (the steps written out were no faster for it).
+    if T::LANES > 1 {
+        steps!(N, n, j => outward(j));
+    } else {
+        for j in 0..n {
+            outward(j);
+        }
     }
     let rt = kin.tool.pos - kin.point[n];
     let a_tool = a + wd.cross(&rt) + w.cross(&w.cross(&rt));
