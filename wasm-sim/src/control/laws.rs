@@ -257,10 +257,7 @@ impl<T: Real> Controller<T> {
     ) -> [Quaternion<T>; 2] {
         // Called directly, not through `std::array::from_fn` (its closure calls were not
         // inlined for lanes).
-        let signed = |i: usize| {
-            let q = lane_quat::from_rotation(&data.kin[i].tool.rot);
-            lane_quat::same_hemisphere(&q, &state.q_ref[i])
-        };
+        let signed = |i: usize| lane_quat::same_hemisphere(&data.tool_quat[i], &state.q_ref[i]);
         [signed(0), signed(1)]
     }
 
@@ -283,41 +280,57 @@ impl<T: Real> Controller<T> {
 
     /// g_e-hat (60) (or g_e of (20) under perfect compensation); zero when disabled.
     pub fn gravity_estimate(&self, model: &ChainModel, data: &ChainData<T>) -> ChainVec<T> {
-        match self.gravity_parts(model, data) {
-            Some((g, w_pinv_g_o)) => g + data.j_t(&w_pinv_g_o),
+        match self.object_gravity(model, data) {
+            Some(w_pinv_g_o) => {
+                // J^T W^+ g_o-hat + g-hat: the bits of g-hat + J^T W^+ g_o-hat (a sum of
+                // two terms does not depend on their order).
+                let mut g = data.j_t(&w_pinv_g_o);
+                self.add_joint_gravity(model, data, &mut g);
+                g
+            }
             None => ChainVec::zeroed(),
         }
     }
 
-    /// The two parts of g_e-hat = g-hat + J^T W^+ g_o-hat (60): g-hat (joint space) and
-    /// W^+ g_o-hat (task space, before J^T); `None` when gravity compensation is off.
-    /// Inlined: returned by value, the pair went through a `memcpy` in the hot path.
+    /// The task-space part of g_e-hat = g-hat + J^T W^+ g_o-hat (60): W^+ g_o-hat (before
+    /// J^T); `None` when gravity compensation is off.
     #[inline(always)]
-    fn gravity_parts(
-        &self,
-        model: &ChainModel,
-        data: &ChainData<T>,
-    ) -> Option<(ChainVec<T>, Vec12<T>)> {
+    fn object_gravity(&self, model: &ChainModel, data: &ChainData<T>) -> Option<Vec12<T>> {
         if !self.gravity.enabled {
             return None;
-        }
-        // Each arm's g-hat written into its rows (stacked from two vectors, it was
-        // copied twice).
-        let mut g = ChainVec::<T>::zeroed();
-        for i in 0..2 {
-            let (arm, rows) = (&model.arms[i], arm_view_mut(&mut g, model.offset(i)));
-            if self.gravity.exact {
-                rows[..arm.n].copy_from_slice(&data.gravity_torque[i].as_slice()[..arm.n]);
-            } else {
-                let scale = &self.gravity.link_mass_scale[i];
-                gravity_torque_into(arm, &data.kin[i], &model.gravity, scale, rows);
-            }
         }
         let g_o = vec6(
             &(T::lift(&model.gravity) * (-self.gravity.object_mass)),
             &Vec3::zeroed(),
         );
-        Some((g, data.grasp.w_pinv(&g_o)))
+        Some(data.grasp.w_pinv(&g_o))
+    }
+
+    /// Adds the joint-space part of g_e-hat (60), each arm's g-hat, to its rows of `tau`
+    /// (when gravity compensation is on). In place: built as a vector of the chain and
+    /// added, it was zeroed, filled and copied at each evaluation.
+    #[inline(always)]
+    fn add_joint_gravity(&self, model: &ChainModel, data: &ChainData<T>, tau: &mut ChainVec<T>) {
+        if !self.gravity.enabled {
+            return;
+        }
+        for i in 0..2 {
+            let (arm, rows) = (&model.arms[i], arm_view_mut(tau, model.offset(i)));
+            let n = arm.n.min(MAX_JOINTS);
+            if self.gravity.exact {
+                let g = &data.gravity_torque[i];
+                for j in 0..n {
+                    rows[j] += g[j];
+                }
+            } else {
+                let mut g = [T::zero(); MAX_JOINTS];
+                let scale = &self.gravity.link_mass_scale[i];
+                gravity_torque_into(arm, &data.kin[i], &model.gravity, scale, &mut g);
+                for j in 0..n {
+                    rows[j] += g[j];
+                }
+            }
+        }
     }
 
     /// Law (24) (= (20) for Sigma = I) with g_e-hat:
@@ -343,18 +356,25 @@ impl<T: Real> Controller<T> {
                 // J^T (filtered K_p e + W^+ g_o-hat) - K_d qd + g-hat, in place in `out.tau`.
                 let u = self.kp.component_mul(e);
                 let filtered = data.grasp.filter(&self.sigma, &u);
+                // `(tau - K_d qd) + g-hat`, in place entry by entry: lanes take the
+                // chain's entries only (past them `j_t_into` wrote zeros and `K_d qd` is
+                // zero), one run all of them (a loop of fixed length, vectorised).
+                // nalgebra's `tau -= K_d.component_mul(qd)` built the product in a stack
+                // temporary: for lanes, 640 bytes of all MAX_CHAIN_DOFS entries.
+                let n = if T::LANES > 1 {
+                    model.dofs().min(MAX_CHAIN_DOFS)
+                } else {
+                    MAX_CHAIN_DOFS
+                };
                 let tau = &mut out.tau;
-                match self.gravity_parts(model, data) {
-                    Some((g, w_pinv_g_o)) => {
-                        data.j_t_into(&(filtered + w_pinv_g_o), tau);
-                        *tau -= self.kd.component_mul(qd);
-                        *tau += g;
-                    }
-                    None => {
-                        data.j_t_into(&filtered, tau);
-                        *tau -= self.kd.component_mul(qd);
-                    }
+                match self.object_gravity(model, data) {
+                    Some(w_pinv_g_o) => data.j_t_into(&(filtered + w_pinv_g_o), tau),
+                    None => data.j_t_into(&filtered, tau),
                 }
+                for i in 0..n {
+                    tau[i] -= self.kd[i] * qd[i];
+                }
+                self.add_joint_gravity(model, data, tau);
             }
         }
     }

@@ -34,6 +34,7 @@ use crate::dynamics::arm::*;
 use crate::dynamics::cholesky::{Cholesky, NotPositiveDefinite};
 use crate::dynamics::spatial::*;
 use crate::model::ArmModel;
+use nalgebra::Quaternion;
 
 /// The held object.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,9 +110,12 @@ impl ChainModel {
 /// Everything computed at one state (positions and velocities), grouped by stage; over
 /// the scalar `T` ([`Real`]): one run's state, or one per lane of a batch.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ChainData<T = f64> {
+pub struct ChainData<T: Real = f64> {
     // --- kinematics (positions) ---
     pub kin: [ArmKinematics<T>; 2],
+    /// The tools' orientations `R_i` as quaternions ([`lane_quat::from_rotation`], sign
+    /// not chosen): the drift and the control law both need them.
+    pub tool_quat: [Quaternion<T>; 2],
     /// `X_W_O` from arm 1.
     pub object: Frame<T>,
     /// Virtual sticks r_i = p_i - p_o.
@@ -144,6 +148,7 @@ impl<T: Real> Default for ChainData<T> {
     fn default() -> Self {
         Self {
             kin: [ArmKinematics::default(); 2],
+            tool_quat: [Quaternion::new(T::one(), T::zero(), T::zero(), T::zero()); 2],
             object: Frame::identity(),
             grasp: Grasp::default(),
             drift: Vec6::zeroed(),
@@ -218,6 +223,7 @@ impl<T: Real> ChainData<T> {
         for i in 0..2 {
             self.kin[i].lane_into(k, self.n[i], &mut out.kin[i]);
         }
+        out.tool_quat = self.tool_quat.map(|q| quat_lane(&q, k));
         self.object.lane_into(k, &mut out.object);
         out.grasp = self.grasp.lane(k);
         lane_into(&self.drift, k, &mut out.drift);
@@ -240,11 +246,11 @@ impl<T: Real> ChainData<T> {
 }
 
 /// The rotation part of the drift: the rotation vector of `R_2 R_2*^T`, from the
-/// quaternions of `R_2` and `R_2*` (sign choices as masks, [`lane_quat`]).
+/// quaternions `q2` of `R_2` and of `R_2*` (sign choices as masks, [`lane_quat`]).
 #[inline(always)]
-fn drift_rotation<T: Real>(r2: &Mat3<T>, target: &Mat3<T>) -> Vec3<T> {
+fn drift_rotation<T: Real>(q2: &Quaternion<T>, target: &Mat3<T>) -> Vec3<T> {
     use lane_quat::*;
-    let q = mul(&from_rotation(r2), &conjugate(&from_rotation(target)));
+    let q = mul(q2, &conjugate(&from_rotation(target)));
     rotation_vector(&positive_scalar(&q))
 }
 
@@ -253,6 +259,10 @@ pub fn update_positions<T: Real>(model: &ChainModel, q: &ChainVec<T>, data: &mut
     data.n = model.n();
     forward_kinematics(&model.arms[0], model.view(q, 0), &mut data.kin[0]);
     forward_kinematics(&model.arms[1], model.view(q, 1), &mut data.kin[1]);
+    // Each tool's quaternion once (the control law reads them too).
+    for i in 0..2 {
+        data.tool_quat[i] = lane_quat::from_rotation(&data.kin[i].tool.rot);
+    }
     let (kin, object) = (&data.kin, &mut data.object);
     kin[0]
         .tool
@@ -260,8 +270,7 @@ pub fn update_positions<T: Real>(model: &ChainModel, q: &ChainVec<T>, data: &mut
     let p_o = data.object.pos;
     data.grasp = Grasp::new(data.kin[0].tool.pos - p_o, data.kin[1].tool.pos - p_o);
     let target = data.object.compose(&Frame::lift(&model.grasps[1]));
-    let (r2, rt) = (&data.kin[1].tool.rot, &target.rot);
-    let rotation = drift_rotation(r2, rt);
+    let rotation = drift_rotation(&data.tool_quat[1], &target.rot);
     data.drift = vec6(&(data.kin[1].tool.pos - target.pos), &rotation);
 }
 
