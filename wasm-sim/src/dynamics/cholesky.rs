@@ -202,26 +202,30 @@ impl<const CAP: usize, T: Real> Cholesky<CAP, T> {
     #[inline(always)]
     pub(crate) fn forward<const N: usize>(&self, b: &mut [T; CAP]) {
         let n = size::<N>(self.n);
+        let mut x = *b;
         steps!(N, n, i => {
-            let mut s = b[i];
+            let mut s = x[i];
             for k in 0..i {
-                s -= self.rows[i][k] * b[k];
+                s -= self.rows[i][k] * x[k];
             }
-            b[i] = s * self.inv_diag[i];
+            x[i] = s * self.inv_diag[i];
         });
+        *b = x;
     }
 
     /// Back substitution: solves `L^T x = y` in place (`N` as in [`Self::factor`]).
     #[inline(always)]
     pub(crate) fn backward<const N: usize>(&self, b: &mut [T; CAP]) {
         let n = size::<N>(self.n);
+        let mut x = *b;
         steps!(rev N, n, i => {
-            let mut s = b[i];
+            let mut s = x[i];
             for k in i + 1..n {
-                s -= self.rows[k][i] * b[k];
+                s -= self.rows[k][i] * x[k];
             }
-            b[i] = s * self.inv_diag[i];
+            x[i] = s * self.inv_diag[i];
         });
+        *b = x;
     }
 
     /// `x <- A^-1 x` for each of the `M` columns `x` (first n entries of each).

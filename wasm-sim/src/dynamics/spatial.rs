@@ -302,7 +302,8 @@ pub fn jact_mul<T: Real>(b: &JacT<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
 #[inline(always)]
 pub(crate) fn jact_mul_k<T: Real, const N: usize>(b: &JacT<T>, y: &Vec6<T>, n: usize) -> JVec<T> {
     let n = size::<N>(n);
-    let mut out = JVec::<T>::zeroed();
+    // The sums in a plain array (see `jac_mul_k`).
+    let mut out = [T::zero(); MAX_JOINTS];
     for r in 0..n {
         out[r] = b[(r, 0)] * y[0];
     }
@@ -311,7 +312,7 @@ pub(crate) fn jact_mul_k<T: Real, const N: usize>(b: &JacT<T>, y: &Vec6<T>, n: u
             out[r] += b[(r, k)] * y[k];
         }
     }
-    out
+    JVec::from(out)
 }
 
 /// `M x` for the top-left n x n block.
