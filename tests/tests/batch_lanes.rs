@@ -702,6 +702,120 @@ fn lane_quaternions_have_the_bits_of_nalgebra_on_every_lane() {
     }
 }
 
+/// Distance in ulps of two finite doubles of the same sign.
+fn ulps(a: f64, b: f64) -> u64 {
+    a.to_bits().abs_diff(b.to_bits())
+}
+
+/// `quat_half_angle` is `s / w` below `2^-27` and the platform's `atan2` above: within
+/// 1 ulp of `atan2` on unit quaternions (w = sqrt(1 - s^2)) and on any positive pair
+/// whose ratio is that small; `atan2` itself above the threshold and at the special
+/// values (w of +-0, s of 0, NaN).
+#[test]
+fn the_quaternion_half_angle_is_within_an_ulp_of_atan2() {
+    // fdlibm's (and glibc's) bound for `atan2` is 1 ulp; `s / w` is within 0.58 ulp of
+    // the exact angle below 2^-27 (the one rounding and `t^3/3`).
+    const ATAN2_ULPS: u64 = 1;
+    let mut rng = TestRng::new(43);
+    let mut worst = 0;
+    for i in 0..200_000 {
+        // log-uniform ratios from 2^-1000 up to just past the threshold
+        let t = 2f64.powf(rng.uniform(-1000.0, -26.5));
+        let (s, w) = if i % 2 == 0 {
+            (t, (1.0 - t * t).sqrt())
+        } else {
+            let w = rng.uniform(0.25, 4.0);
+            (t * w, w)
+        };
+        let (ours, libm) = (quat_half_angle(s, w), s.atan2(w));
+        if s / w < HALF_ANGLE_RATIO_MAX {
+            assert_eq!(ours, s / w, "s {s:e}, w {w}");
+            worst = worst.max(ulps(ours, libm));
+        } else {
+            assert_eq!(
+                ours.to_bits(),
+                libm.to_bits(),
+                "s {s:e}, w {w}: atan2 above 2^-27"
+            );
+        }
+    }
+    assert!(worst <= ATAN2_ULPS, "{worst} ulps from atan2");
+    // Special values: as atan2.
+    for (s, w) in [
+        (0.0, 1.0),
+        (0.5, 0.0),
+        (0.5, -0.0),
+        (0.0, 0.0),
+        (f64::NAN, 1.0),
+        (1e-20, f64::NAN),
+        (1.0, f64::INFINITY),
+        (f64::INFINITY, 1.0),
+    ] {
+        let (ours, libm) = (quat_half_angle(s, w), s.atan2(w));
+        assert!(
+            ours.to_bits() == libm.to_bits() || (ours.is_nan() && libm.is_nan()),
+            "({s}, {w}): {ours} against atan2's {libm}"
+        );
+    }
+}
+
+/// The rotation vector of quaternions of tiny angles (the drift's), of ordinary angles, and
+/// both in one batch, has on every lane the bits of the scalar `rotation_vector`: the lanes'
+/// `s / w` in SIMD when all are small, lane by lane otherwise.
+#[test]
+fn rotation_vectors_of_small_and_large_angles_have_the_scalar_bits_in_lanes() {
+    use coopsim_sim::dynamics::spatial::lane_quat;
+    let mut rng = TestRng::new(47);
+    let quat_of = |rng: &mut TestRng, angle: f64| {
+        let axis = rng.vec3(1.0).normalize();
+        let q = Quat::new((angle / 2.0).cos(), 0.0, 0.0, 0.0);
+        let v = axis * (angle / 2.0).sin();
+        Quat::new(q.w, v.x, v.y, v.z)
+    };
+    let mut small = 0;
+    for batch in 0..400 {
+        // Each batch of 4: all tiny, all ordinary, or mixed; some with w of -0 or w < 0.
+        let qs: [Quat; 4] = std::array::from_fn(|k| {
+            let tiny = match batch % 3 {
+                0 => true,
+                1 => false,
+                _ => k % 2 == 0,
+            };
+            let angle = if tiny {
+                2f64.powf(rng.uniform(-60.0, -25.5))
+            } else {
+                rng.uniform(0.0, 2.0 * std::f64::consts::PI)
+            };
+            let q = quat_of(&mut rng, angle);
+            if batch % 7 == 0 && k == 3 { -q } else { q }
+        });
+        let ql = quat_gather::<Lanes<4>>(|k| qs[k]);
+        let v = lane_quat::rotation_vector(&ql);
+        for (k, q) in qs.iter().enumerate() {
+            let scalar = rotation_vector(q);
+            assert_eq!(text(&lane_of(&v, k)), text(&scalar), "lane {k} of {qs:?}");
+            assert_eq!(
+                text(&lane_quat::rotation_vector(q)),
+                text(&scalar),
+                "one run: {q:?}"
+            );
+            small += usize::from(scalar.norm() < 2.0 * HALF_ANGLE_RATIO_MAX);
+        }
+    }
+    assert!(
+        small > 400,
+        "the small-angle path is exercised ({small} lanes)"
+    );
+    // A quaternion with w = -0 (a rotation by pi): pi times its axis, as atan2 gives.
+    let q = Quat::new(-0.0, 0.0, 0.0, 1.0);
+    let ql = quat_gather::<Lanes<4>>(|_| q);
+    assert_eq!(
+        text(&lane_of(&lane_quat::rotation_vector(&ql), 0)),
+        text(&rotation_vector(&q))
+    );
+    assert!((rotation_vector(&q).z - std::f64::consts::PI).abs() < 1e-15);
+}
+
 /// `lane_quat` over `L` lanes against nalgebra on each lane, `rots` taken `L` at a time.
 fn check_lane_quats<const L: usize>(rots: &[Mat3], refs: &[Quat]) {
     use coopsim_sim::dynamics::spatial::lane_quat;

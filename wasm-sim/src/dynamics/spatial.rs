@@ -739,13 +739,21 @@ pub mod lane_quat {
         select(T::zero().above(dot(q, reference)), &neg(q), q)
     }
 
-    /// [`rotation_vector`] (its `atan2` lane by lane, the scalar function's).
+    /// [`rotation_vector`] (its half angle [`quat_half_angle`]: `s / w` in SIMD lanes when
+    /// every lane's is small, as the drift's always is; else lane by lane).
     #[inline(always)]
     pub fn rotation_vector<T: Real>(q: &Quaternion<T>) -> Vec3<T> {
         let q = positive_scalar(q);
         let c = &q.coords;
         let s = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
-        let angle = T::from_lanes(|k| s.lane(k).atan2(c[3].lane(k)));
+        let t = s / c[3];
+        // 0 <= t < 2^-27 (not a NaN, not the -inf of a w of -0).
+        let small = T::splat(HALF_ANGLE_RATIO_MAX).above(t) & !T::zero().above(t);
+        let angle = if small == all_lanes::<T>() {
+            t
+        } else {
+            T::from_lanes(|k| quat_half_angle(s.lane(k), c[3].lane(k)))
+        };
         let f = T::splat(2.0) * angle / s;
         let v = Vec3::new(c[0] * f, c[1] * f, c[2] * f);
         let tiny = T::splat(1e-300).above(s);
@@ -790,6 +798,29 @@ pub fn skew<T: Real>(v: &Vec3<T>) -> Mat3<T> {
     Matrix3::new(o, -v.z, v.y, v.z, o, -v.x, -v.y, v.x, o)
 }
 
+/// `2^-27`: below it `s / w` is the half angle of [`quat_half_angle`].
+pub const HALF_ANGLE_RATIO_MAX: f64 = 1.0 / 134_217_728.0;
+
+/// The half angle `atan2(s, w)` of a unit quaternion `{w, v}` with `s = |v| >= 0` and
+/// `w >= 0`: `s / w` when that ratio `t` is below [`HALF_ANGLE_RATIO_MAX`] (`2^-27`), else
+/// the platform's `atan2`.
+///
+/// Why: `atan(t) = t (1 - t^2/3 + ..)` and `t^2/3 < 2^-55.6` there, so the one rounding of
+/// `s / w` is within 0.58 ulp of the exact angle (fdlibm's `atan`, and Rust's `libm` port
+/// in wasm32, return `t` itself there). The drift's rotation is that small at every
+/// evaluation, and a batch divides in SIMD lanes instead of calling `atan2` lane by lane
+/// (2 % of a four-lane sweep's instructions). `tests/batch_lanes.rs` checks the bound
+/// against libm, and the lanes against this function.
+#[inline(always)]
+pub fn quat_half_angle(s: f64, w: f64) -> f64 {
+    let t = s / w;
+    if (0.0..HALF_ANGLE_RATIO_MAX).contains(&t) {
+        t
+    } else {
+        s.atan2(w)
+    }
+}
+
 /// Rotation vector (axis times angle, [rad]) of a unit quaternion, taken with eta >= 0.
 pub fn rotation_vector(q: &Quat) -> Vec3 {
     let q = positive_scalar(*q);
@@ -797,7 +828,7 @@ pub fn rotation_vector(q: &Quat) -> Vec3 {
     if s < 1e-300 {
         return Vec3::zeroed();
     }
-    q.imag() * (2.0 * s.atan2(q.w) / s)
+    q.imag() * (2.0 * quat_half_angle(s, q.w) / s)
 }
 
 /// Converts a wire quaternion, normalising it (validation has bounded its norm).
