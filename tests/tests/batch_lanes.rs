@@ -713,8 +713,8 @@ fn ulps(a: f64, b: f64) -> u64 {
 /// values (w of +-0, s of 0, NaN).
 #[test]
 fn the_quaternion_half_angle_is_within_an_ulp_of_atan2() {
-    // fdlibm's (and glibc's) bound for `atan2` is 1 ulp; `s / w` is within 0.58 ulp of
-    // the exact angle below 2^-27 (the one rounding and `t^3/3`).
+    // fdlibm's (and glibc's) bound for `atan2` is 1 ulp; `s / w` is within 2/3 ulp of
+    // the exact angle below 2^-27 (the one rounding, and `t^3/3` at most 1/6 ulp).
     const ATAN2_ULPS: u64 = 1;
     let mut rng = TestRng::new(43);
     let mut worst = 0;

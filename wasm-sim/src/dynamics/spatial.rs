@@ -740,7 +740,7 @@ pub mod lane_quat {
     }
 
     /// [`rotation_vector`] (its half angle [`quat_half_angle`]: `s / w` in SIMD lanes when
-    /// every lane's is small, as the drift's always is; else lane by lane).
+    /// every lane's is small, as the drift's is in a regulated run; else lane by lane).
     #[inline(always)]
     pub fn rotation_vector<T: Real>(q: &Quaternion<T>) -> Vec3<T> {
         let q = positive_scalar(q);
@@ -805,12 +805,13 @@ pub const HALF_ANGLE_RATIO_MAX: f64 = 1.0 / 134_217_728.0;
 /// `w >= 0`: `s / w` when that ratio `t` is below [`HALF_ANGLE_RATIO_MAX`] (`2^-27`), else
 /// the platform's `atan2`.
 ///
-/// Why: `atan(t) = t (1 - t^2/3 + ..)` and `t^2/3 < 2^-55.6` there, so the one rounding of
-/// `s / w` is within 0.58 ulp of the exact angle (fdlibm's `atan`, and Rust's `libm` port
-/// in wasm32, return `t` itself there). The drift's rotation is that small at every
-/// evaluation, and a batch divides in SIMD lanes instead of calling `atan2` lane by lane
-/// (2 % of a four-lane sweep's instructions). `tests/batch_lanes.rs` checks the bound
-/// against libm, and the lanes against this function.
+/// Why: `atan(t) = t (1 - t^2/3 + ..)` and `t^2/3 < 2^-55.6` there, at most 1/6 of an ulp
+/// of `t`; with the one rounding of `s / w` the result is within 2/3 ulp of the exact
+/// angle (fdlibm's `atan`, and Rust's `libm` port in wasm32, return `t` itself there). A
+/// regulated run's drift rotation is that small evaluation after evaluation, and a batch
+/// then divides in SIMD lanes instead of calling `atan2` lane by lane (2 % of a four-lane
+/// sweep's instructions). `tests/batch_lanes.rs` checks the bound against libm, and the
+/// lanes against this function.
 #[inline(always)]
 pub fn quat_half_angle(s: f64, w: f64) -> f64 {
     let t = s / w;
