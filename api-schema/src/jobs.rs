@@ -202,8 +202,8 @@ impl JobStatus {
 }
 
 /// What a job is doing: waiting for a worker, resolving a sweep to its runs,
-/// simulating, or ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// simulating, or ended. Ordered as a job goes through them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum JobPhase {

@@ -4,7 +4,7 @@
 use super::{ApiResult, AppState, job_view, load, parse_id};
 use axum::extract::{Path, State};
 use axum::response::sse::{Event, KeepAlive, Sse};
-use coopsim_api::{Job, JobPhase, Problem, Progress};
+use coopsim_api::{Job, Problem, Progress};
 use std::convert::Infallible;
 use std::time::Duration;
 
@@ -27,14 +27,8 @@ const STORE_POLL: Duration = Duration::from_millis(250);
 /// live state; a job that another instance restarts from the beginning shows its
 /// earlier progress until it passes it.
 fn ahead_of(p: &Progress, last: &Progress) -> bool {
-    let rank = |phase: JobPhase| match phase {
-        JobPhase::Queued => 0,
-        JobPhase::Resolving => 1,
-        JobPhase::Running => 2,
-        JobPhase::Done => 3,
-    };
     p != last
-        && rank(p.phase) >= rank(last.phase)
+        && p.phase >= last.phase
         && p.fraction >= last.fraction
         && p.runs_done >= last.runs_done
 }
@@ -136,6 +130,7 @@ pub(super) async fn job_events(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use coopsim_api::JobPhase;
 
     fn at(phase: JobPhase, fraction: f64, runs_done: u32) -> Progress {
         Progress {
