@@ -767,10 +767,8 @@ fn rotation_vectors_of_small_and_large_angles_have_the_scalar_bits_in_lanes() {
     use coopsim_sim::dynamics::spatial::lane_quat;
     let mut rng = TestRng::new(47);
     let quat_of = |rng: &mut TestRng, angle: f64| {
-        let axis = rng.vec3(1.0).normalize();
-        let q = Quat::new((angle / 2.0).cos(), 0.0, 0.0, 0.0);
-        let v = axis * (angle / 2.0).sin();
-        Quat::new(q.w, v.x, v.y, v.z)
+        let v = rng.vec3(1.0).normalize() * (angle / 2.0).sin();
+        Quat::new((angle / 2.0).cos(), v.x, v.y, v.z)
     };
     let mut small = 0;
     for batch in 0..400 {

@@ -40,6 +40,19 @@ pub const MAX_JOINTS: usize = 10;
 /// Capacity of a stacked joint-space vector of both arms.
 pub const MAX_CHAIN_DOFS: usize = 2 * MAX_JOINTS;
 
+/// How many entries of a chain vector an entry-by-entry loop over the scalar `T` takes, for
+/// a chain of `dofs` joints: the chain's own for lanes (one vector per entry; the padding
+/// past them is zero), all [`MAX_CHAIN_DOFS`] for one run (a loop of fixed length, which
+/// its build vectorises; a loop over the chain's entries took it 0.5 % more instructions).
+#[inline(always)]
+pub fn chain_entries<T: Real>(dofs: usize) -> usize {
+    if T::LANES > 1 {
+        dofs.min(MAX_CHAIN_DOFS)
+    } else {
+        MAX_CHAIN_DOFS
+    }
+}
+
 /// A joint-space vector of one arm (first n entries used).
 pub type JVec<T = f64> = SVector<T, MAX_JOINTS>;
 /// A joint-space matrix of one arm (top-left n x n block used).

@@ -308,11 +308,10 @@ fn report_faults(
 /// k4) dt/6`); no stage state or rate is copied or returned by value (at four lanes each
 /// is 1.3 KB: those copies and the vector temporaries were about 5 % of a batch's time).
 ///
-/// `dofs` is the chain's n_1 + n_2. Lanes integrate those entries only; the entries past
-/// them are zero and their rates too, so they stay zero either way. One run integrates
-/// all [`MAX_CHAIN_DOFS`]: loops of a fixed length, which its build vectorises (a loop
-/// over the chain's entries took it 0.5 % more instructions), while for lanes, one
-/// vector per entry, the padding was 40 % of the PUMA pair's work in these loops.
+/// `dofs` is the chain's n_1 + n_2: the loops take [`chain_entries`] of them (lanes the
+/// chain's, one run all; the entries past the chain's are zero and their rates too, so
+/// they stay zero either way). For lanes the padding was 40 % of the PUMA pair's work in
+/// these loops.
 pub fn integrate_step<T: Real, E>(
     integrator: coopsim_api::Integrator,
     dofs: usize,
@@ -323,11 +322,7 @@ pub fn integrate_step<T: Real, E>(
     mut f: impl FnMut(&State<T>, &mut Evaluation<T>) -> Result<(), E>,
 ) -> Result<(), E> {
     use coopsim_api::Integrator::*;
-    let n = if T::LANES > 1 {
-        dofs.min(MAX_CHAIN_DOFS)
-    } else {
-        MAX_CHAIN_DOFS
-    };
+    let n = chain_entries::<T>(dofs);
     let two = T::splat(2.0);
     // `xs = x + h k`, k the rates of the stage at `xs` itself (its qd, `e.accel.qdd`,
     // `e.power`): each entry's qd is read before it is overwritten.
