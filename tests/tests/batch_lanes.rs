@@ -271,7 +271,7 @@ fn a_lane_with_a_singular_constraint_reports_it_and_spares_the_others() {
 /// torque saturation and the integrator.
 mod trajectories {
     use super::*;
-    use coopsim_sim::control::laws::{Controller, ControllerState};
+    use coopsim_sim::control::laws::{ControllerState, TaskSpaceLaw};
     use coopsim_sim::sim::closed_loop::{Evaluation, State, evaluate_lanes_into, step_lanes};
 
     /// `L` variants of a preset: gains, set-points and initial joint positions differ.
@@ -327,8 +327,8 @@ mod trajectories {
             })
             .collect();
         // The batch.
-        let ctrls: Vec<&Controller> = sims.iter().map(|s| &s.controller).collect();
-        let ctrl = Controller::<Lanes<L>>::gather(&ctrls).unwrap();
+        let ctrls: Vec<&TaskSpaceLaw> = sims.iter().map(|s| &s.controller).collect();
+        let ctrl = TaskSpaceLaw::<Lanes<L>>::gather(&ctrls).unwrap();
         let states: Vec<ControllerState> = sims
             .iter()
             .map(|s| s.initial_controller_state(&mut ChainData::default()))
@@ -342,7 +342,16 @@ mod trajectories {
         for n in 0..steps {
             let t = Lanes([n as f64 * dt; L]);
             evaluate_lanes_into(
-                model, &ctrl, &cstate, &x, t, &mut data, &mut eval, &mut fail,
+                model,
+                &ctrl,
+                &mut &ctrl,
+                &cstate,
+                &x,
+                t,
+                coopsim_sim::control::controller::Stage::START,
+                &mut data,
+                &mut eval,
+                &mut fail,
             );
             cstate.q_ref = eval.action.q;
             for (k, run) in scalar.iter().enumerate() {
@@ -442,8 +451,8 @@ mod trajectories {
     fn different_laws_do_not_gather() {
         let a = Simulation::new(&preset("inconsistent_pd")).unwrap();
         let b = Simulation::new(&preset("force_feedback")).unwrap();
-        assert!(Controller::<Lanes<2>>::gather(&[&a.controller, &b.controller]).is_err());
-        assert!(Controller::<Lanes<2>>::gather(&[&a.controller]).is_err());
+        assert!(TaskSpaceLaw::<Lanes<2>>::gather(&[&a.controller, &b.controller]).is_err());
+        assert!(TaskSpaceLaw::<Lanes<2>>::gather(&[&a.controller]).is_err());
     }
 }
 

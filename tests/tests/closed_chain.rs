@@ -169,6 +169,12 @@ fn energy_is_conserved_with_zero_torque_and_no_friction() {
             moved > 0.05,
             "{name}: the passive chain must move (gravity {gravity}): {moved}"
         );
+        // No law damps: the zero-torque law's K_d is not applied, so none is dissipated
+        // (the report once integrated qd^T K_d qd for it all the same).
+        assert_eq!(
+            e.damping_dissipated, 0.0,
+            "{name}: damping of a zero-torque run"
+        );
         let scale = e.initial_total.abs().max(1.0);
         let rel = (e.final_total - e.initial_total).abs() / scale;
         assert!(

@@ -47,16 +47,16 @@ fn run1(sim: &Simulation, n: u64) -> f64 {
 }
 
 fn run_loop<const L: usize>(sim: &Simulation, n: u64) -> f64 {
-    use coopsim_sim::control::laws::{Controller, ControllerState};
+    use coopsim_sim::control::laws::{ControllerState, TaskSpaceLaw};
     use coopsim_sim::sim::closed_loop::{Evaluation, State, evaluate_lanes_into};
-    let ctrls: Vec<Controller> = (0..L)
+    let ctrls: Vec<TaskSpaceLaw> = (0..L)
         .map(|k| {
             let mut c = sim.controller.clone();
             c.kp *= 1.0 + 0.01 * k as f64;
             c
         })
         .collect();
-    let ctrl = Controller::<Lanes<L>>::gather(&ctrls.iter().collect::<Vec<_>>()).unwrap();
+    let ctrl = TaskSpaceLaw::<Lanes<L>>::gather(&ctrls.iter().collect::<Vec<_>>()).unwrap();
     let cstate0 = sim.initial_controller_state(&mut ChainData::default());
     let cstate = ControllerState::<Lanes<L>>::gather(&vec![&cstate0; L]);
     let x = State::<Lanes<L>>::gather(&vec![&sim.x0; L]);
@@ -67,9 +67,11 @@ fn run_loop<const L: usize>(sim: &Simulation, n: u64) -> f64 {
         evaluate_lanes_into(
             &sim.model,
             &ctrl,
+            &mut &ctrl,
             &cstate,
             black_box(&x),
             Lanes([0.0; L]),
+            coopsim_sim::control::controller::Stage::START,
             &mut data,
             &mut out,
             &mut |_, e| panic!("{e}"),

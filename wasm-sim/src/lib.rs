@@ -15,7 +15,7 @@
 //! * [`labs`]: teaching labs, student variants and their computed answers.
 //!
 //! Immutable models ([`model::ArmModel`], [`dynamics::chain::ChainModel`],
-//! [`control::laws::Controller`]) stay apart from per-state data
+//! [`control::laws::TaskSpaceLaw`]) stay apart from per-state data
 //! ([`dynamics::arm::ArmKinematics`], [`dynamics::chain::ChainData`],
 //! [`control::laws::ControllerState`]); algorithms are free functions over them. An arm
 //! has any number n of joints from 6 to [`dynamics::spatial::MAX_JOINTS`]; joint-space

@@ -2,7 +2,7 @@
 //! mechanical energy for the energy balance, and V of (44)-(46) (V_g of (63) under
 //! imperfect gravity compensation).
 
-use crate::control::laws::{ControlAction, Controller, gravitational_potential};
+use crate::control::laws::{ControlAction, TaskSpaceLaw, gravitational_potential};
 use crate::dynamics::chain::{ChainData, ChainModel};
 use crate::dynamics::spatial::*;
 
@@ -32,7 +32,7 @@ pub fn total_energy(model: &ChainModel, qd: &ChainVec, data: &ChainData) -> f64 
 /// Lyapunov function V (44), plus U_g - U_g-hat (63) under imperfect compensation [J].
 pub fn lyapunov(
     model: &ChainModel,
-    ctrl: &Controller,
+    ctrl: &TaskSpaceLaw,
     qd: &ChainVec,
     action: &ControlAction,
     data: &ChainData,

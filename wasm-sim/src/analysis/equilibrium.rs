@@ -18,7 +18,7 @@
 //! All use the stable branch `eta~_i >= 0` ({-1, 0} is unstable, (53)-(54)).
 
 use crate::control::grasp::Grasp;
-use crate::control::laws::Controller;
+use crate::control::laws::TaskSpaceLaw;
 use crate::control::taskspace::{CooperativeSetpoints, ee_error};
 use crate::dynamics::arm::gravity_torque;
 use crate::dynamics::chain::{ChainData, ChainModel, update_positions};
@@ -51,7 +51,7 @@ pub fn is_virtual_stick(model: &ChainModel) -> bool {
 /// The prediction for this controller and model; `None` for the zero-torque law.
 pub fn predict(
     model: &ChainModel,
-    ctrl: &Controller,
+    ctrl: &TaskSpaceLaw,
     setpoints: &CooperativeSetpoints,
     q_start: &ChainVec,
 ) -> Option<Result<Prediction, PredictionFailure>> {
@@ -77,7 +77,7 @@ pub fn predict(
 }
 
 /// (62c)/(58): `h_int,d + (I + K_f)^-1 x`, or `x` without force feedback.
-fn with_force_feedback(ctrl: &Controller, x: Vec6) -> Vec6 {
+fn with_force_feedback(ctrl: &TaskSpaceLaw, x: Vec6) -> Vec6 {
     match &ctrl.force_feedback {
         Some(ff) => ff.h_int_d + x.component_div(&ff.kf.add_scalar(1.0)),
         None => x,
@@ -89,7 +89,7 @@ fn as_pairs(e: &Vec12) -> [[f64; 6]; 2] {
 }
 
 /// Closed form, virtual-stick case.
-pub fn closed_form(ctrl: &Controller, setpoints: &CooperativeSetpoints) -> Prediction {
+pub fn closed_form(ctrl: &TaskSpaceLaw, setpoints: &CooperativeSetpoints) -> Prediction {
     let ee = setpoints.end_effectors();
     // (30)-(31): p_21d and Q_21d = Q_2d * Q_1d^-1 with eta >= 0.
     let p21 = ee.p_d[1] - ee.p_d[0];
@@ -128,7 +128,7 @@ struct Residual {
 /// few hundred residuals, it was most of a scenario's set-up time).
 fn residual(
     model: &ChainModel,
-    ctrl: &Controller,
+    ctrl: &TaskSpaceLaw,
     q: &Vec12,
     data: &mut ChainData,
 ) -> Result<Residual, PredictionFailure> {
@@ -147,7 +147,7 @@ fn residual(
     let quats: [Quat; 2] =
         std::array::from_fn(|i| same_hemisphere(data.kin[i].tool.quat(), &ctrl.setpoints.q_d[i]));
     let (e, _) = ctrl.errors(data, &quats);
-    let dg = Controller::gravity_true(model, data) - ctrl.gravity_estimate(model, data);
+    let dg = TaskSpaceLaw::gravity_true(model, data) - ctrl.gravity_estimate(model, data);
     let dgs = halves(&Vec12::from_fn(|k, _| dg[k]));
     let mut jt_inv_dg = Vec12::zeros();
     for i in 0..2 {
@@ -177,7 +177,7 @@ fn residual(
 /// Numerical equilibrium of two 6-joint arms by damped Newton from `q_start`.
 pub fn numerical(
     model: &ChainModel,
-    ctrl: &Controller,
+    ctrl: &TaskSpaceLaw,
     q_start: &Vec12,
 ) -> Result<Prediction, PredictionFailure> {
     let mut q = *q_start;
@@ -245,7 +245,7 @@ pub fn numerical(
 }
 
 /// Errors (21) and `W K_p e` with the tool frames placed by the object pose `x_w_o`.
-fn task_space_residual(model: &ChainModel, ctrl: &Controller, x_w_o: &Frame) -> (Vec6, Vec12) {
+fn task_space_residual(model: &ChainModel, ctrl: &TaskSpaceLaw, x_w_o: &Frame) -> (Vec6, Vec12) {
     let sp = &ctrl.setpoints;
     let tools = [
         x_w_o.compose(&model.grasps[0]),
@@ -278,7 +278,7 @@ fn moved(x: &Frame, d: &Vec6) -> Frame {
 /// object pose at `q_start` (redundant arms, exact gravity compensation).
 pub fn task_space(
     model: &ChainModel,
-    ctrl: &Controller,
+    ctrl: &TaskSpaceLaw,
     q_start: &ChainVec,
 ) -> Result<Prediction, PredictionFailure> {
     let mut data = ChainData::default();

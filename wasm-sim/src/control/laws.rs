@@ -2,9 +2,10 @@
 //! internal-force feedback (55)-(56), imperfect gravity compensation (60), and a
 //! zero-torque law for passive tests.
 
+use crate::control::controller::{ControlContext, Controller, LawError};
 use crate::control::taskspace::{EndEffectorSetpoints, ee_error_quat};
 use crate::dynamics::arm::{gravity_torque_into, potential_energy};
-use crate::dynamics::chain::{ChainData, ChainModel};
+use crate::dynamics::chain::{ChainAccel, ChainData, ChainModel};
 use crate::dynamics::spatial::*;
 use crate::sim::rng::Rng;
 use coopsim_api::{ControlLaw, ForceFeedbackMode, QuaternionBranch};
@@ -52,10 +53,10 @@ pub struct GravityCompensation<T = f64> {
 /// The immutable controller.
 ///
 /// Over the scalar `T` ([`Real`]): one run's controller, or one per lane of a batch
-/// ([`Controller::gather`]); the law's structure (law, gravity compensation on or off,
+/// ([`TaskSpaceLaw::gather`]); the law's structure (law, gravity compensation on or off,
 /// the force loop's mode, saturation on or off) is the same in every lane.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Controller<T: Real = f64> {
+pub struct TaskSpaceLaw<T: Real = f64> {
     pub law: ControlLaw,
     /// Diagonal of K_p = diag(K_pP, k_pO I, K_pP, k_pO I) (task space).
     pub kp: Vec12<T>,
@@ -85,7 +86,7 @@ pub struct ControllerState<T: Real = f64> {
 impl ControllerState {
     /// Chooses the initial signs of Q_i from the branch (SPEC §6): `eta~_i >= 0`
     /// ("shortest") or `<= 0` ("antipodal"), with `eta~_i = Q_id . Q_i`.
-    pub fn new(ctrl: &Controller, data: &ChainData) -> Self {
+    pub fn new(ctrl: &TaskSpaceLaw, data: &ChainData) -> Self {
         let q_ref = std::array::from_fn(|i| {
             let q = data.kin[i].tool.quat();
             let eta = ctrl.setpoints.q_d[i].dot(&q);
@@ -153,11 +154,10 @@ impl<T: Real> ControllerState<T> {
     }
 }
 
-/// The task-space part of the control action at one state.
+/// The task-space quantities of the scenario's set-points at one state, measured before
+/// any law runs (every law sees them, [`crate::control::controller::ControlContext`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlAction<T: Real = f64> {
-    /// tau without the force-feedback term [N m, N], stacked.
-    pub tau: ChainVec<T>,
     /// e = [e_1; e_2] (21).
     pub e: Vec12<T>,
     /// Q~_i = Q_id * Q_i^-1 with the tracked signs.
@@ -170,7 +170,6 @@ impl<T: Real> Default for ControlAction<T> {
     fn default() -> Self {
         let zero = Quaternion::from(nalgebra::Vector4::<T>::zeroed());
         Self {
-            tau: ChainVec::zeroed(),
             e: Vec12::zeroed(),
             q_err: [zero; 2],
             q: [zero; 2],
@@ -182,7 +181,6 @@ impl<T: Real> ControlAction<T> {
     /// Lane `k`.
     pub fn lane(&self, k: usize) -> ControlAction {
         ControlAction {
-            tau: lane_of(&self.tau, k),
             e: lane_of(&self.e, k),
             q_err: self.q_err.map(|q| quat_lane(&q, k)),
             q: self.q.map(|q| quat_lane(&q, k)),
@@ -194,11 +192,11 @@ impl<T: Real> ControlAction<T> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct DifferentLaws;
 
-impl<T: Real> Controller<T> {
+impl<T: Real> TaskSpaceLaw<T> {
     /// The batch controller whose lane `k` is `ctrls[k]` (`ctrls.len() == T::LANES`), if
     /// their laws have the same structure (law, branch, gravity compensation on or off,
     /// force loop and its mode, saturation on or off).
-    pub fn gather(ctrls: &[&Controller]) -> Result<Self, DifferentLaws> {
+    pub fn gather(ctrls: &[&TaskSpaceLaw]) -> Result<Self, DifferentLaws> {
         let c0 = ctrls.first().ok_or(DifferentLaws)?;
         let same = ctrls.len() == T::LANES
             && ctrls.iter().all(|c| {
@@ -335,27 +333,35 @@ impl<T: Real> Controller<T> {
         }
     }
 
-    /// Law (24) (= (20) for Sigma = I) with g_e-hat:
-    /// `tau = J^T (W^+ W + V Sigma V^+) K_p e - K_d qd + g_e-hat`.
-    /// The force-feedback term `J^T V h_int,c` of (55) is added by the closed-loop
-    /// evaluation, which knows h. Written into `out` (the hot path: no copy of the
-    /// result).
-    pub fn action_into(
+    /// The task-space quantities at the state in `data`: the signed Q_i (in the
+    /// hemisphere of the state's references) and the errors (21), written into `out`.
+    pub fn measure_into(
         &self,
-        model: &ChainModel,
         data: &ChainData<T>,
-        qd: &ChainVec<T>,
         state: &ControllerState<T>,
         out: &mut ControlAction<T>,
     ) {
         out.q = self.signed_quats(data, state);
         (out.e, out.q_err) = self.errors(data, &out.q);
-        let e = &out.e;
+    }
+
+    /// Law (24) (= (20) for Sigma = I) with g_e-hat, without the force loop:
+    /// `tau = J^T (W^+ W + V Sigma V^+) K_p e - K_d qd + g_e-hat`, written into `tau`
+    /// (the hot path: no copy of the result).
+    pub fn task_space_torques_into(
+        &self,
+        model: &ChainModel,
+        data: &ChainData<T>,
+        qd: &ChainVec<T>,
+        action: &ControlAction<T>,
+        tau: &mut ChainVec<T>,
+    ) {
+        let e = &action.e;
         match self.law {
-            ControlLaw::ZeroTorque => out.tau = ChainVec::zeroed(),
+            ControlLaw::ZeroTorque => *tau = ChainVec::zeroed(),
             ControlLaw::TaskSpace => {
                 // One J^T product for both task-space terms:
-                // J^T (filtered K_p e + W^+ g_o-hat) - K_d qd + g-hat, in place in `out.tau`.
+                // J^T (filtered K_p e + W^+ g_o-hat) - K_d qd + g-hat, in place in `tau`.
                 let u = self.kp.component_mul(e);
                 let filtered = data.grasp.filter(&self.sigma, &u);
                 // `(tau - K_d qd) + g-hat`, in place entry by entry over `chain_entries`
@@ -363,7 +369,6 @@ impl<T: Real> Controller<T> {
                 // nalgebra's `tau -= K_d.component_mul(qd)` built the product in a stack
                 // temporary: for lanes, 640 bytes of all MAX_CHAIN_DOFS entries.
                 let n = chain_entries::<T>(model.dofs());
-                let tau = &mut out.tau;
                 match self.object_gravity(model, data) {
                     Some(w_pinv_g_o) => data.j_t_into(&(filtered + w_pinv_g_o), tau),
                     None => data.j_t_into(&filtered, tau),
@@ -375,9 +380,89 @@ impl<T: Real> Controller<T> {
             }
         }
     }
+
+    /// The whole law (24) + (55)-(56) at the context's state: the task-space torques,
+    /// then the force-feedback term `J^T V h_int,c` of (55) (it needs h, so the chain is
+    /// solved for the torques so far, into `scratch`).
+    #[inline(always)]
+    pub fn torques_into(
+        &self,
+        ctx: &ControlContext<'_, T>,
+        scratch: &mut ChainAccel<T>,
+        tau: &mut ChainVec<T>,
+    ) {
+        let (model, data) = (ctx.model, ctx.data);
+        self.task_space_torques_into(model, data, ctx.qd, ctx.action, tau);
+        if let Some(ff) = &self.force_feedback {
+            // h_int,c (56) with h_int the current (algebraic) or last sampled measurement.
+            let h_c = match ff.mode {
+                ForceFeedbackMode::Algebraic => {
+                    // h is affine in tau and J^T V x shifts h by exactly V x (W V = 0,
+                    // V^+ V = I), so the loop h_int = h_int0 + h_int,c(h_int) has the exact
+                    // solution h_int = h_int,d + (I + K_f)^-1 h_int0; then h_int,c follows
+                    // from (56).
+                    data.kkt.solve_into(data, tau, scratch);
+                    let h_int0 = data.grasp.v_pinv(&scratch.h);
+                    let h_int = ff.h_int_d + h_int0.component_div(&ff.kf.add_scalar(T::one()));
+                    ff.h_int_d + ff.kf.component_mul(&(ff.h_int_d - h_int))
+                }
+                ForceFeedbackMode::Sampled => {
+                    ff.h_int_d + ff.kf.component_mul(&(ff.h_int_d - ctx.cstate.h_int_meas))
+                }
+            };
+            *tau += data.j_t(&data.grasp.v(&h_c));
+        }
+    }
 }
 
-impl Controller {
+impl<T: Real> TaskSpaceLaw<T> {
+    /// K_d when the law applies it (the zero-torque law applies none, so its energy
+    /// report dissipates nothing by damping).
+    fn joint_damping(&self) -> Option<&ChainVec<T>> {
+        match self.law {
+            ControlLaw::TaskSpace => Some(&self.kd),
+            ControlLaw::ZeroTorque => None,
+        }
+    }
+}
+
+/// The paper's laws through the one [`Controller`] interface.
+impl<T: Real> Controller<T> for TaskSpaceLaw<T> {
+    #[inline(always)]
+    fn torques(
+        &mut self,
+        ctx: &ControlContext<'_, T>,
+        scratch: &mut ChainAccel<T>,
+        tau: &mut ChainVec<T>,
+    ) -> Result<(), LawError> {
+        self.torques_into(ctx, scratch, tau);
+        Ok(())
+    }
+
+    fn damping(&self) -> Option<&ChainVec<T>> {
+        self.joint_damping()
+    }
+}
+
+/// The scenario's own law, borrowed (a [`crate::Simulation`] runs it without a copy).
+impl<T: Real> Controller<T> for &TaskSpaceLaw<T> {
+    #[inline(always)]
+    fn torques(
+        &mut self,
+        ctx: &ControlContext<'_, T>,
+        scratch: &mut ChainAccel<T>,
+        tau: &mut ChainVec<T>,
+    ) -> Result<(), LawError> {
+        self.torques_into(ctx, scratch, tau);
+        Ok(())
+    }
+
+    fn damping(&self) -> Option<&ChainVec<T>> {
+        self.joint_damping()
+    }
+}
+
+impl TaskSpaceLaw {
     /// The true g_e = g + J^T W^+ g_o.
     pub fn gravity_true(model: &ChainModel, data: &ChainData) -> ChainVec {
         let g = model.stack(&data.gravity_torque[0], &data.gravity_torque[1]);

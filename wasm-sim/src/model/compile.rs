@@ -6,7 +6,7 @@
 //! mass matrices) before the paper's prediction is computed.
 
 use crate::analysis::equilibrium::predict;
-use crate::control::laws::{Controller, ForceFeedback, GravityCompensation};
+use crate::control::laws::{ForceFeedback, GravityCompensation, TaskSpaceLaw};
 use crate::control::taskspace::{CooperativeSetpoints, RELATIVE_PI_TOLERANCE, cooperative};
 use crate::dynamics::chain::*;
 use crate::dynamics::cholesky::Cholesky;
@@ -409,7 +409,7 @@ impl Simulation {
         } else {
             None
         };
-        let controller = Controller {
+        let controller = TaskSpaceLaw {
             law: k.law,
             kp: stack(&kp_arm, &kp_arm),
             kd,

@@ -12,7 +12,8 @@
 //! Per-lane decisions are masks, not branches: the quaternion signs, saturation and the
 //! sampled force sensor act per lane (see [`evaluate_lanes_into`]).
 
-use crate::control::laws::{Controller, ControllerState};
+use crate::control::controller::Stage;
+use crate::control::laws::{ControllerState, TaskSpaceLaw};
 use crate::dynamics::chain::ChainData;
 use crate::dynamics::spatial::*;
 use crate::sim::closed_loop::*;
@@ -35,7 +36,7 @@ pub fn batchable(a: &Simulation, b: &Simulation) -> bool {
         && a.integrator == b.integrator
         && !a.model.stabilization.projection
         && a.model == b.model
-        && Controller::<Lanes<2>>::gather(&[&a.controller, &b.controller]).is_ok()
+        && TaskSpaceLaw::<Lanes<2>>::gather(&[&a.controller, &b.controller]).is_ok()
 }
 
 /// One run in a lane.
@@ -159,7 +160,7 @@ struct Batch<const L: usize> {
     /// structure are every lane's).
     lead: Simulation,
     slots: [Option<Slot>; L],
-    ctrl: Controller<Lanes<L>>,
+    ctrl: TaskSpaceLaw<Lanes<L>>,
     cstate: ControllerState<Lanes<L>>,
     x: State<Lanes<L>>,
     data: ChainData<Lanes<L>>,
@@ -170,7 +171,7 @@ struct Batch<const L: usize> {
     sample_data: Box<ChainData>,
     /// Each lane's controller as a single run's (the batch's is gathered from these when
     /// a lane is refilled).
-    lane_ctrl: Vec<Controller>,
+    lane_ctrl: Vec<TaskSpaceLaw>,
     /// Lanes without a run that hold the lead's start.
     parked: [bool; L],
     /// Each lane's drift and maxima, updated in the lanes at every step and handed to
@@ -184,8 +185,8 @@ struct Batch<const L: usize> {
 impl<const L: usize> Batch<L> {
     fn new(lead: Simulation) -> Self {
         let ctrls = vec![lead.controller.clone(); L];
-        let refs: Vec<&Controller> = ctrls.iter().collect();
-        let Ok(ctrl) = Controller::gather(&refs) else {
+        let refs: Vec<&TaskSpaceLaw> = ctrls.iter().collect();
+        let Ok(ctrl) = TaskSpaceLaw::gather(&refs) else {
             unreachable!("one controller gathers with itself")
         };
         let mut data = ChainData::default();
@@ -255,7 +256,7 @@ impl<const L: usize> Batch<L> {
     fn set_lane(
         &mut self,
         k: usize,
-        ctrl: &Controller,
+        ctrl: &TaskSpaceLaw,
         cstate: ControllerState,
         x: State,
     ) -> Result<(), SimError> {
@@ -264,8 +265,8 @@ impl<const L: usize> Batch<L> {
         states[k] = cstate;
         xs[k] = x;
         self.lane_ctrl[k] = ctrl.clone();
-        let refs: Vec<&Controller> = self.lane_ctrl.iter().collect();
-        self.ctrl = Controller::gather(&refs).map_err(|_| SimError::Singular {
+        let refs: Vec<&TaskSpaceLaw> = self.lane_ctrl.iter().collect();
+        self.ctrl = TaskSpaceLaw::gather(&refs).map_err(|_| SimError::Singular {
             t: 0.0,
             what: "internal: a batched run's law does not match its batch".into(),
         })?;
@@ -291,9 +292,11 @@ impl<const L: usize> Batch<L> {
         evaluate_lanes_into(
             &self.lead.model,
             &self.ctrl,
+            &mut &self.ctrl,
             &self.cstate,
             &self.x,
             t,
+            Stage::START,
             &mut self.data,
             &mut self.eval,
             &mut |k, e| {

@@ -1,12 +1,12 @@
 //! One evaluation of the closed-loop system: plant (8), (9), (12) under the controller,
 //! including the internal-force loop (55)-(56) and optional torque saturation.
 
-use crate::control::laws::{ControlAction, Controller, ControllerState};
+use crate::control::controller::{ControlContext, Controller, Stage};
+use crate::control::laws::{ControlAction, ControllerState, TaskSpaceLaw};
 use crate::dynamics::chain::{
     ChainAccel, ChainData, ChainModel, SingularChain, update_dynamics, update_kkt, update_positions,
 };
 use crate::dynamics::spatial::*;
-use coopsim_api::ForceFeedbackMode;
 use nalgebra::Vector3;
 use std::fmt;
 
@@ -110,6 +110,9 @@ pub enum SimError {
     Diverged { t: f64, what: String },
     /// The observer asked to stop.
     Cancelled { t: f64 },
+    /// The control law failed (a user's law raised, or returned torques of the wrong shape
+    /// or not finite) at the evaluation of time `t`.
+    Law { t: f64, what: String },
 }
 
 impl SimError {
@@ -143,6 +146,9 @@ impl fmt::Display for SimError {
                 )
             }
             SimError::Cancelled { t } => write!(f, "cancelled at t = {t:.6} s"),
+            SimError::Law { t, what } => {
+                write!(f, "the control law failed at t = {t:.6} s: {what}")
+            }
         }
     }
 }
@@ -153,7 +159,7 @@ impl std::error::Error for SimError {}
 /// stage outputs in `data`.
 pub fn evaluate(
     model: &ChainModel,
-    ctrl: &Controller,
+    ctrl: &TaskSpaceLaw,
     cstate: &ControllerState,
     x: &State,
     t: f64,
@@ -169,17 +175,57 @@ pub fn evaluate(
 /// holds partial results.
 pub fn evaluate_into(
     model: &ChainModel,
-    ctrl: &Controller,
+    ctrl: &TaskSpaceLaw,
     cstate: &ControllerState,
     x: &State,
     t: f64,
     data: &mut ChainData,
     out: &mut Evaluation,
 ) -> Result<(), SimError> {
+    evaluate_with_into(
+        model,
+        ctrl,
+        &mut &*ctrl,
+        cstate,
+        x,
+        t,
+        Stage::START,
+        data,
+        out,
+    )
+}
+
+/// [`evaluate_into`] under the law `law` (any [`Controller`]) at the integrator's stage
+/// `stage` of the step from time `t` (the law's time is `t + stage.offset`; messages name
+/// `t`). `ctrl` is the scenario's law: its set-points give the errors every law sees, and
+/// its torque limits clamp every law's torques.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_with_into<L: Controller + ?Sized>(
+    model: &ChainModel,
+    ctrl: &TaskSpaceLaw,
+    law: &mut L,
+    cstate: &ControllerState,
+    x: &State,
+    t: f64,
+    stage: Stage,
+    data: &mut ChainData,
+    out: &mut Evaluation,
+) -> Result<(), SimError> {
     let mut first = None;
-    evaluate_lanes_into(model, ctrl, cstate, x, t, data, out, &mut |_, e| {
-        first.get_or_insert(e);
-    });
+    evaluate_lanes_into(
+        model,
+        ctrl,
+        law,
+        cstate,
+        x,
+        t,
+        stage,
+        data,
+        out,
+        &mut |_, e| {
+            first.get_or_insert(e);
+        },
+    );
     first.map_or(Ok(()), Err)
 }
 
@@ -187,14 +233,16 @@ pub fn evaluate_into(
 /// the bits of its own run. A lane that fails (a singular chain, non-finite results) is
 /// reported through `fail(lane, error)` (in the order the scalar run meets them: its
 /// first report is its run's error) and the other lanes go on unaffected. `t` is each
-/// lane's time, for the messages.
+/// lane's time, for the messages; the law is evaluated at `t + stage.offset`.
 #[allow(clippy::too_many_arguments)]
-pub fn evaluate_lanes_into<T: Real>(
+pub fn evaluate_lanes_into<T: Real, L: Controller<T> + ?Sized>(
     model: &ChainModel,
-    ctrl: &Controller<T>,
+    ctrl: &TaskSpaceLaw<T>,
+    law: &mut L,
     cstate: &ControllerState<T>,
     x: &State<T>,
     t: T,
+    stage: Stage,
     data: &mut ChainData<T>,
     out: &mut Evaluation<T>,
     fail: &mut impl FnMut(usize, SimError),
@@ -208,27 +256,26 @@ pub fn evaluate_lanes_into<T: Real>(
                 .map(|cause| SimError::singular(model, cause, t.lane(k)))
         });
     }
-    ctrl.action_into(model, data, &x.qd, cstate, &mut out.action);
-    out.tau = out.action.tau;
-    data.kkt.solve_into(data, &out.tau, &mut out.accel);
-    if let Some(ff) = &ctrl.force_feedback {
-        // h_int,c (56) with h_int the current (algebraic) or last sampled measurement.
-        let h_c = match ff.mode {
-            ForceFeedbackMode::Algebraic => {
-                // h is affine in tau and J^T V x shifts h by exactly V x (W V = 0, V^+ V = I),
-                // so the loop h_int = h_int0 + h_int,c(h_int) has the exact solution
-                // h_int = h_int,d + (I + K_f)^-1 h_int0; then h_int,c follows from (56).
-                let h_int0 = data.grasp.v_pinv(&out.accel.h);
-                let h_int = ff.h_int_d + h_int0.component_div(&ff.kf.add_scalar(T::one()));
-                ff.h_int_d + ff.kf.component_mul(&(ff.h_int_d - h_int))
-            }
-            ForceFeedbackMode::Sampled => {
-                ff.h_int_d + ff.kf.component_mul(&(ff.h_int_d - cstate.h_int_meas))
-            }
-        };
-        out.tau += data.j_t(&data.grasp.v(&h_c));
-        data.kkt.solve_into(data, &out.tau, &mut out.accel);
+    ctrl.measure_into(data, cstate, &mut out.action);
+    let ctx = ControlContext {
+        model,
+        data,
+        t: t + T::splat(stage.offset),
+        stage,
+        q: &x.q,
+        qd: &x.qd,
+        cstate,
+        action: &out.action,
+    };
+    if let Err(e) = law.torques(&ctx, &mut out.accel, &mut out.tau) {
+        report_faults(all_lanes::<T>(), fail, |k| {
+            Some(SimError::Law {
+                t: (t + T::splat(stage.offset)).lane(k),
+                what: e.to_string(),
+            })
+        });
     }
+    data.kkt.solve_into(data, &out.tau, &mut out.accel);
     out.saturated = 0;
     if let Some(limit) = &ctrl.saturation {
         let tau = &mut out.tau;
@@ -260,7 +307,8 @@ pub fn evaluate_lanes_into<T: Real>(
     }
     out.power = Vector3::new(
         dot_n(qd, tau, nt),
-        dot_n(qd, &ctrl.kd.component_mul(qd), nt),
+        law.damping()
+            .map_or(T::zero(), |kd| dot_n(qd, &kd.component_mul(qd), nt)),
         dot_n(qd, &friction_qd, nt),
     );
     let finite = |v: &[T]| v.iter().fold(all_lanes::<T>(), |m, x| m & x.finite());
@@ -300,7 +348,8 @@ fn report_faults(
 }
 
 /// One step of a fixed-step integrator, in place: `x` becomes the next state. `k1` is
-/// the evaluation at `x`; `f(xs, stage)` evaluates at a stage state `xs` into `stage`.
+/// the evaluation at `x`; `f(xs, at, stage)` evaluates at a stage state `xs` (the
+/// integrator's stage `at`) into `stage`.
 ///
 /// A stage's rates are read where they are: `qd` is its state's, `qdd` its
 /// evaluation's `accel.qdd` and the energy rates its `power`. Each entry takes the
@@ -319,7 +368,7 @@ pub fn integrate_step<T: Real, E>(
     k1: &Evaluation<T>,
     dt: f64,
     stage: &mut Evaluation<T>,
-    mut f: impl FnMut(&State<T>, &mut Evaluation<T>) -> Result<(), E>,
+    mut f: impl FnMut(&State<T>, Stage, &mut Evaluation<T>) -> Result<(), E>,
 ) -> Result<(), E> {
     use coopsim_api::Integrator::*;
     let n = chain_entries::<T>(dofs);
@@ -338,14 +387,15 @@ pub fn integrate_step<T: Real, E>(
     };
     match integrator {
         Rk4 => {
+            let at = |index, offset| Stage { index, offset };
             // x + h k1 (k1's qd is x's).
             let mut xs = *x;
             advance(&mut xs, x, k1, dt / 2.0);
-            f(&xs, stage)?;
+            f(&xs, at(1, dt / 2.0), stage)?;
             // k2, then k2 + k3.
             let (mut qd23, mut qdd23, mut power23) = (xs.qd, stage.accel.qdd, stage.power);
             advance(&mut xs, x, stage, dt / 2.0);
-            f(&xs, stage)?;
+            f(&xs, at(2, dt / 2.0), stage)?;
             for i in 0..n {
                 qd23[i] += xs.qd[i];
                 qdd23[i] += stage.accel.qdd[i];
@@ -354,7 +404,7 @@ pub fn integrate_step<T: Real, E>(
                 power23[i] += stage.power[i];
             }
             advance(&mut xs, x, stage, dt);
-            f(&xs, stage)?;
+            f(&xs, at(3, dt), stage)?;
             let w = T::splat(dt / 6.0);
             for i in 0..n {
                 x.q[i] += (x.qd[i] + qd23[i] * two + xs.qd[i]) * w;
@@ -367,7 +417,14 @@ pub fn integrate_step<T: Real, E>(
         Heun => {
             let mut xs = *x;
             advance(&mut xs, x, k1, dt);
-            f(&xs, stage)?;
+            f(
+                &xs,
+                Stage {
+                    index: 1,
+                    offset: dt,
+                },
+                stage,
+            )?;
             let w = T::splat(dt / 2.0);
             for i in 0..n {
                 x.q[i] += (x.qd[i] + xs.qd[i]) * w;
@@ -399,7 +456,7 @@ pub fn integrate_step<T: Real, E>(
 #[allow(clippy::too_many_arguments)]
 pub fn step_lanes<T: Real>(
     model: &ChainModel,
-    ctrl: &Controller<T>,
+    ctrl: &TaskSpaceLaw<T>,
     integrator: coopsim_api::Integrator,
     dt: f64,
     x: &mut State<T>,
@@ -410,9 +467,18 @@ pub fn step_lanes<T: Real>(
     stage: &mut Evaluation<T>,
     fail: &mut impl FnMut(usize, SimError),
 ) {
-    let step = integrate_step(integrator, model.dofs(), x, eval, dt, stage, |xs, stage| {
-        evaluate_lanes_into(model, ctrl, cstate, xs, t, data, stage, fail);
-        Ok::<_, std::convert::Infallible>(())
-    });
+    let mut law = ctrl;
+    let step = integrate_step(
+        integrator,
+        model.dofs(),
+        x,
+        eval,
+        dt,
+        stage,
+        |xs, at, stage| {
+            evaluate_lanes_into(model, ctrl, &mut law, cstate, xs, t, at, data, stage, fail);
+            Ok::<_, std::convert::Infallible>(())
+        },
+    );
     let Ok(()) = step;
 }

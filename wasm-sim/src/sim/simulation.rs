@@ -3,6 +3,7 @@
 //! then stepped and recorded, with progress reported to an [`Observer`] that can cancel.
 
 use crate::analysis::energy::{lyapunov, total_energy};
+use crate::control::controller::{Controller, Stage};
 use crate::control::laws::*;
 use crate::control::taskspace::*;
 use crate::dynamics::chain::*;
@@ -41,7 +42,7 @@ impl<F: FnMut(f64, f64) -> bool> Observer for F {
 #[derive(Debug, Clone)]
 pub struct Simulation {
     pub model: ChainModel,
-    pub controller: Controller,
+    pub controller: TaskSpaceLaw,
     pub setpoints: CooperativeSetpoints,
     pub x0: State,
     pub dt: f64,
@@ -79,6 +80,19 @@ impl Simulation {
         t: f64,
         data: &mut ChainData,
     ) -> Result<State, SimError> {
+        self.step_with(&mut &self.controller, x, eval, cstate, t, data)
+    }
+
+    /// [`Self::step`] under the law `law` (evaluated at each of the integrator's stages).
+    pub fn step_with<L: Controller + ?Sized>(
+        &self,
+        law: &mut L,
+        x: &State,
+        eval: &Evaluation,
+        cstate: &ControllerState,
+        t: f64,
+        data: &mut ChainData,
+    ) -> Result<State, SimError> {
         let mut stage = Evaluation::default();
         let mut next = *x;
         integrate_step(
@@ -88,7 +102,19 @@ impl Simulation {
             eval,
             self.dt,
             &mut stage,
-            |xs, stage| evaluate_into(&self.model, &self.controller, cstate, xs, t, data, stage),
+            |xs, at, stage| {
+                evaluate_with_into(
+                    &self.model,
+                    &self.controller,
+                    law,
+                    cstate,
+                    xs,
+                    t,
+                    at,
+                    data,
+                    stage,
+                )
+            },
         )?;
         if self.model.stabilization.projection {
             project(&self.model, &mut next.q, &mut next.qd, data).map_err(|_| {
@@ -111,7 +137,30 @@ impl Simulation {
         t: f64,
         data: &mut ChainData,
     ) -> Result<Evaluation, SimError> {
-        let eval = evaluate(&self.model, &self.controller, cstate, x, t, data)?;
+        self.evaluate_at_with(&mut &self.controller, x, cstate, t, data)
+    }
+
+    /// [`Self::evaluate_at`] under the law `law`.
+    pub fn evaluate_at_with<L: Controller + ?Sized>(
+        &self,
+        law: &mut L,
+        x: &State,
+        cstate: &mut ControllerState,
+        t: f64,
+        data: &mut ChainData,
+    ) -> Result<Evaluation, SimError> {
+        let mut eval = Evaluation::default();
+        evaluate_with_into(
+            &self.model,
+            &self.controller,
+            law,
+            cstate,
+            x,
+            t,
+            Stage::START,
+            data,
+            &mut eval,
+        )?;
         cstate.q_ref = eval.action.q;
         Ok(eval)
     }
@@ -137,18 +186,46 @@ impl Simulation {
             .filter(|f| f.mode == ForceFeedbackMode::Sampled)
     }
 
-    /// Runs the whole scenario.
+    /// Runs the whole scenario under its own law.
     pub fn run(&self, observer: &mut dyn Observer) -> Result<SimResult, SimError> {
+        let cstate = |data: &mut ChainData| self.start_state(data);
+        self.run_law(
+            &mut &self.controller,
+            cstate,
+            self.sampled_force_feedback(),
+            observer,
+        )
+    }
+
+    /// Runs the whole scenario under the law `law` instead of the scenario's own
+    /// (`controller.law` and its force loop are not applied; the scenario's set-points,
+    /// gains and torque limits still define the recorded errors (21), the Lyapunov
+    /// function (44) and the clamping). Everything is recorded as for a built-in law.
+    pub fn run_with<L: Controller + ?Sized>(
+        &self,
+        law: &mut L,
+        observer: &mut dyn Observer,
+    ) -> Result<SimResult, SimError> {
+        let cstate = |data: &mut ChainData| Ok(self.initial_controller_state(data));
+        self.run_law(law, cstate, None, observer)
+    }
+
+    fn run_law<L: Controller + ?Sized>(
+        &self,
+        law: &mut L,
+        start: impl FnOnce(&mut ChainData) -> Result<ControllerState, SimError>,
+        sampled: Option<ForceFeedback>,
+        observer: &mut dyn Observer,
+    ) -> Result<SimResult, SimError> {
         let mut recorder = Recorder::new(self);
         let mut data = ChainData::default();
-        let mut cstate = self.start_state(&mut data)?;
+        let mut cstate = start(&mut data)?;
         let mut x = self.x0;
-        let sampled = self.sampled_force_feedback();
         let duration = self.duration();
         let mut n = 0u64;
         loop {
             let t = n as f64 * self.dt;
-            let eval = self.evaluate_at(&x, &mut cstate, t, &mut data)?;
+            let eval = self.evaluate_at_with(law, &x, &mut cstate, t, &mut data)?;
             let sampled_step =
                 recorder.watch(self, n, &x.q, &eval.tau, eval.saturated != 0, &data.drift);
             if sampled_step && let Some(result) = recorder.sample(self, n, &x, &eval, &data)? {
@@ -158,7 +235,7 @@ impl Simulation {
             if n.is_multiple_of(OBSERVE_EVERY) && !observer.progress(t, duration) {
                 return Err(SimError::Cancelled { t });
             }
-            let next = self.step(&x, &eval, &cstate, t, &mut data)?;
+            let next = self.step_with(law, &x, &eval, &cstate, t, &mut data)?;
             if let Some(ff) = &sampled {
                 cstate.measure(ff, &eval.h_int, self.dt, false);
             }

@@ -697,6 +697,27 @@ pub fn run_plan(
     threads: usize,
     on_row: &(dyn Fn(usize) + Sync),
 ) -> SweepResult {
+    run_plan_until(
+        plan,
+        lanes,
+        threads,
+        on_row,
+        &std::sync::atomic::AtomicBool::new(false),
+    )
+}
+
+/// [`run_plan`] that stops when `cancel` becomes true: no run starts after that, the runs
+/// under way end as cancelled at their next observation (within
+/// [`crate::sim::simulation::OBSERVE_EVERY`] steps), and the table holds the rows that
+/// ended (a caller that cancels usually drops it).
+pub fn run_plan_until(
+    plan: &SweepPlan,
+    lanes: usize,
+    threads: usize,
+    on_row: &(dyn Fn(usize) + Sync),
+    cancel: &std::sync::atomic::AtomicBool,
+) -> SweepResult {
+    use std::sync::atomic::Ordering;
     let clock = crate::sim::clock::Clock::start();
     let total = plan.len();
     let next = std::sync::atomic::AtomicUsize::new(0);
@@ -723,8 +744,8 @@ pub fn run_plan(
         // Compiled runs in index order; a run that does not compile is its row at once.
         let mut runs = std::iter::from_fn(|| {
             loop {
-                let index = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                if index >= total {
+                let index = next.fetch_add(1, Ordering::Relaxed);
+                if index >= total || cancel.load(Ordering::Relaxed) {
                     return None;
                 }
                 match plan
@@ -746,7 +767,7 @@ pub fn run_plan(
                     .map_err(|e| format!("simulation_error: {e}")),
             )
         };
-        let progress = &mut |_: usize, _: f64, _: f64| true;
+        let progress = &mut |_: usize, _: f64, _: f64| !cancel.load(Ordering::Relaxed);
         crate::sim::batch::run_with_lanes(lanes, &mut runs, progress, done);
     };
     if threads <= 1 {
