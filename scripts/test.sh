@@ -3,7 +3,8 @@
 # (scripts/setup.sh test), then formatting and lints (native and wasm32), the browser
 # page's wasm build, the workspace tests (unit, integration, server over TCP, doc; the
 # PostgreSQL store and several instances on one database against a real PostgreSQL
-# cluster started by scripts/pg.sh), the
+# cluster started by scripts/pg.sh), the Python package (scripts/python.sh: pip install
+# ./python, pytest, the example notebooks), the
 # wasm binding in Chromium (wasm-bindgen-test), schema-driven API testing of the live
 # server (schemathesis, scripts/schemathesis.sh) and the end-to-end page test against
 # the real server (screenshot: target/e2e/page.png).
@@ -22,6 +23,8 @@ echo "== browser page wasm build (web/pkg)"
 bash scripts/build-web.sh
 echo "== workspace tests (the PostgreSQL store's on a real server started by scripts/pg.sh)"
 bash scripts/pg.sh cargo test --workspace --locked
+echo "== Python package (pip install ./python; pytest: runs against the CLI, user laws, the client, the notebooks)"
+bash scripts/python.sh target/debug/coopsim
 echo "== wasm binding in Chromium (wasm-bindgen-test)"
 CHROMEDRIVER=/usr/bin/chromedriver cargo test -p coopsim-sim --target wasm32-unknown-unknown --locked --test wasm_binding
 echo "== schema-driven API testing (schemathesis against the live server's /openapi.json)"
