@@ -3,6 +3,11 @@
 use super::{Failure, invalid};
 use std::path::PathBuf;
 
+/// The target of this command's log lines: the binary's crate, as when they were
+/// written in `main.rs`, so that log filters (`COOPSIM_LOG=coopsim=warn`) and the lines
+/// themselves are what they were.
+const LOG_TARGET: &str = "coopsim";
+
 #[derive(clap::Args)]
 pub struct ServeArgs {
     /// Address to listen on.
@@ -158,9 +163,10 @@ pub fn serve(args: ServeArgs) -> Result<(), Failure> {
     };
     match &config.web_dir {
         None => {
-            tracing::warn!("no web page directory (web/index.html not found): serving the API only")
+            tracing::warn!(target: LOG_TARGET, "no web page directory (web/index.html not found): serving the API only")
         }
         Some(dir) if !dir.join("pkg/coopsim_sim.js").exists() => tracing::warn!(
+            target: LOG_TARGET,
             "{} has no pkg/ (the page's wasm build): run `bash scripts/build-web.sh` first, or start with `bash scripts/serve.sh`",
             dir.display()
         ),
@@ -182,7 +188,7 @@ pub fn serve(args: ServeArgs) -> Result<(), Failure> {
             server.addr, server.addr
         );
         shutdown_signal().await;
-        tracing::info!("shutting down: running jobs are re-queued");
+        tracing::info!(target: LOG_TARGET, "shutting down: running jobs are re-queued");
         server.shutdown().await;
         Ok(())
     })
