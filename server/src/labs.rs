@@ -1,7 +1,8 @@
-//! Teaching labs on the server and the command line: the instructor token, the class
-//! sheet (every student's variant and answers: the result of a `class` job, as JSON, as
-//! CSV in the columns of [`labs::sheet_columns`] and as a summary plot), and reading a
-//! sheet and students' progress files back for grading (`coopsim lab grade`).
+//! Teaching labs on the server and the command line: the class sheet (every student's
+//! variant and answers: the result of a `class` job, as JSON, as CSV in the columns of
+//! [`labs::sheet_columns`] and as a summary plot), and reading a sheet and students'
+//! progress files back for grading (`coopsim lab grade`). The instructor token that
+//! guards the answers is [`crate::auth`]'s.
 //!
 //! The variants and answers are [`coopsim_sim::labs`]'s, so the server, the CLI and the
 //! browser page give a student id the same variant and the same answers.
@@ -14,62 +15,12 @@ use coopsim_sim::labs::{self, AnswerError};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
-use subtle::ConstantTimeEq;
 use utoipa::ToSchema;
 
-// ---------------------------------------------------------------------------------------
-// The instructor token
-
-/// Shortest instructor token [characters].
-pub const TOKEN_MIN: usize = 16;
-/// Longest instructor token [characters].
-pub const TOKEN_MAX: usize = 512;
-
-/// The instructor token (`--instructor-token`, `COOPSIM_INSTRUCTOR_TOKEN`): only its
-/// SHA-256 digest is kept, and a presented token is compared digest to digest in
-/// constant time (`subtle`), so neither its bytes nor its length leak through timing.
-/// `Debug` never shows it.
-#[derive(Clone)]
-pub struct InstructorToken {
-    digest: [u8; 32],
-}
-
-impl std::fmt::Debug for InstructorToken {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("InstructorToken(<redacted>)")
-    }
-}
-
-fn sha256(bytes: &[u8]) -> [u8; 32] {
-    Sha256::digest(bytes).into()
-}
-
-impl InstructorToken {
-    /// A token: 16 to 512 visible ASCII characters (it travels in an HTTP header).
-    pub fn new(token: &str) -> Result<InstructorToken, String> {
-        let n = token.chars().count();
-        if !(TOKEN_MIN..=TOKEN_MAX).contains(&n) {
-            return Err(format!(
-                "an instructor token has {TOKEN_MIN} to {TOKEN_MAX} characters, this one has {n}"
-            ));
-        }
-        if !token.bytes().all(|b| b.is_ascii_graphic()) {
-            return Err(
-                "an instructor token is visible ASCII characters only (no blanks)".to_string(),
-            );
-        }
-        Ok(InstructorToken {
-            digest: sha256(token.as_bytes()),
-        })
-    }
-
-    /// Whether `presented` is this token (constant time).
-    pub fn matches(&self, presented: &[u8]) -> bool {
-        sha256(presented).ct_eq(&self.digest).into()
-    }
-}
+// The instructor token lives in [`crate::auth`]; named here too, where the lab routes'
+// users first look for it.
+pub use crate::auth::InstructorToken;
 
 // ---------------------------------------------------------------------------------------
 // Wire types of the lab routes
@@ -757,17 +708,6 @@ pub fn grade_table(lab: &Lab, graded: &[Graded]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn tokens_compare_by_digest_and_never_print() {
-        let t = InstructorToken::new("correct-horse-battery-staple").unwrap();
-        assert!(t.matches(b"correct-horse-battery-staple"));
-        assert!(!t.matches(b"correct-horse-battery-stapl"));
-        assert!(!t.matches(b""));
-        assert!(!format!("{t:?}").contains("horse"));
-        assert!(InstructorToken::new("short").is_err());
-        assert!(InstructorToken::new("has a blank in it, sadly").is_err());
-    }
 
     #[test]
     fn the_class_plot_has_a_panel_per_question() {

@@ -4,13 +4,15 @@
 //!
 //! * [`api`]: the `/v1` routes and their OpenAPI document;
 //! * [`jobs`]: queue, workers, cancellation, progress, shutdown;
-//! * [`labs`]: teaching labs: the instructor token, class sheets, grading;
+//! * [`auth`]: the instructor token and the check of the routes that give answers;
+//! * [`labs`]: teaching labs: class sheets, grading;
 //! * [`store`]: the persistence and coordination trait, with the SQLite and PostgreSQL stores;
 //! * [`problem`]: RFC 9457 problem details and the body and query extractors;
 //! * [`web`]: the page's files and their headers;
 //! * [`metrics`]: the Prometheus exposition.
 
 pub mod api;
+pub mod auth;
 pub mod jobs;
 pub mod labs;
 pub mod metrics;
@@ -58,7 +60,7 @@ pub struct ServeConfig {
     /// default: only the page served here (same origin).
     pub cors_origins: Vec<HeaderValue>,
     /// The instructor token that unlocks the labs' answers (`None`: answers are off).
-    pub instructor_token: Option<labs::InstructorToken>,
+    pub instructor_token: Option<auth::InstructorToken>,
 }
 
 impl Default for ServeConfig {

@@ -2,7 +2,8 @@
 //! runs and checked against the limits), list, get, delete and cancel; the answers to
 //! a submission (202 with `Location`, or 429/503) that the class route shares.
 
-use super::{ApiResult, AppState, LABEL_MAX, job_view, labs, load, one, parse_id};
+use super::{ApiResult, AppState, LABEL_MAX, job_view, load, one, parse_id};
+use crate::auth;
 use crate::jobs::{ControlError, JobSpec, Limits, Manager, Submission, SubmitError, freeze_sweep};
 use crate::problem::{ApiError, ApiQuery, InRange, JsonBody};
 use crate::store::JobRecord;
@@ -316,7 +317,7 @@ pub(super) async fn get_job(
 pub(super) async fn delete_job(
     State(s): State<AppState>,
     Path(id): Path<String>,
-    credentials: labs::Credentials,
+    credentials: auth::Credentials,
 ) -> ApiResult<StatusCode> {
     let id = parse_id(&id)?;
     authorize_control(&s, id, &credentials).await?;
@@ -329,10 +330,10 @@ pub(super) async fn delete_job(
 async fn authorize_control(
     s: &AppState,
     id: u64,
-    credentials: &labs::Credentials,
+    credentials: &auth::Credentials,
 ) -> ApiResult<()> {
     if load(&s.manager, id).await?.kind == JobKind::Class {
-        labs::authorize(s, credentials)?;
+        auth::authorize(s.instructor.as_deref(), credentials)?;
     }
     Ok(())
 }
@@ -376,7 +377,7 @@ pub struct CancelRequest {}
 pub(super) async fn cancel_job(
     State(s): State<AppState>,
     Path(id): Path<String>,
-    credentials: labs::Credentials,
+    credentials: auth::Credentials,
     JsonBody(CancelRequest {}): JsonBody<CancelRequest>,
 ) -> ApiResult<(StatusCode, Json<Job>)> {
     let id = parse_id(&id)?;

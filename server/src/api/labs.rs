@@ -3,23 +3,16 @@
 //! the instructor sheet (`POST /v1/labs/{id}/class`; the sheet is read through the
 //! job's routes, with the instructor token).
 //!
-//! The instructor token (`--instructor-token`, `COOPSIM_INSTRUCTOR_TOKEN`) travels as
-//! `Authorization: Bearer TOKEN`. A request for answers without that header gets 401
-//! (with `WWW-Authenticate: Bearer`), as does one with another token. Without a token
-//! configured the server has no answers at all: a request that presents one gets 403
-//! (`instructor-disabled`: the feature exists and is off here, which a teacher can fix;
-//! a 404 would hide the route the page and the docs name), and the 401 says so too. The header's value is never logged (the trace
-//! layer records method, path and status only).
+//! The instructor token and its check are [`crate::auth`]'s.
 
 use super::jobs::{accepted, submit_error};
 use super::{ApiResult, AppState, LABEL_MAX, one};
+use crate::auth::{Credentials, Instructor, authorize};
 use crate::jobs::{ClassSpec, JobSpec, Limits, Submission};
 use crate::labs::{self as class_labs, LabClassRequest, LabInfo, LabVariantView};
 use crate::problem::{ApiError, JsonBody};
 use axum::Json;
-use axum::extract::{FromRequestParts, Path, State};
-use axum::http::request::Parts;
-use axum::http::{StatusCode, header};
+use axum::extract::{Path, State};
 use axum::response::Response;
 use coopsim_api::{Job, Lab, Problem, Progress};
 use coopsim_sim::labs;
@@ -36,87 +29,6 @@ fn find(id: &str) -> ApiResult<&'static Lab> {
         let ids: Vec<&str> = shipped().iter().map(|l| l.id.as_str()).collect();
         ApiError::not_found(format!("no lab {id:?}; available: {}", ids.join(", ")))
     })
-}
-
-/// What a request presents in `Authorization` (never rejects; see [`authorize`]).
-pub struct Credentials(Option<Result<Vec<u8>, &'static str>>);
-
-impl<S: Send + Sync> FromRequestParts<S> for Credentials {
-    type Rejection = std::convert::Infallible;
-
-    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
-        let presented = parts.headers.get(header::AUTHORIZATION).map(|v| {
-            let v = v.as_bytes();
-            // RFC 7235: the scheme is case-insensitive; one space, then the token.
-            match v.get(..7) {
-                Some(scheme) if scheme.eq_ignore_ascii_case(b"bearer ") => {
-                    Ok(v.get(7..).unwrap_or_default().trim_ascii().to_vec())
-                }
-                _ => Err("the Authorization header is not `Bearer TOKEN`"),
-            }
-        });
-        Ok(Credentials(presented))
-    }
-}
-
-impl Credentials {
-    pub fn presented(&self) -> bool {
-        self.0.is_some()
-    }
-}
-
-/// Checks the instructor token: 401 when the request has none (whatever the server's
-/// configuration: it must authenticate first), 403 when it has one but the server has
-/// no token to accept it, 401 when it is another one.
-pub fn authorize(s: &AppState, c: &Credentials) -> ApiResult<()> {
-    let unauthorized = |detail: &str| {
-        ApiError::new(
-            StatusCode::UNAUTHORIZED,
-            "unauthorized",
-            "The instructor token is required",
-            detail,
-        )
-    };
-    if c.0.is_none() {
-        return Err(unauthorized(if s.instructor.is_some() {
-            "answers need the instructor token: send Authorization: Bearer TOKEN"
-        } else {
-            "answers need the instructor token (Authorization: Bearer TOKEN), and this server has none: start it with --instructor-token or COOPSIM_INSTRUCTOR_TOKEN"
-        }));
-    }
-    let Some(token) = &s.instructor else {
-        return Err(ApiError::new(
-            StatusCode::FORBIDDEN,
-            "instructor-disabled",
-            "Instructor features are off on this server",
-            "this server has no instructor token, so it gives no answers: start it with --instructor-token or COOPSIM_INSTRUCTOR_TOKEN",
-        ));
-    };
-    match &c.0 {
-        None => Err(unauthorized("no Authorization header")),
-        Some(Err(why)) => Err(unauthorized(why)),
-        Some(Ok(presented)) if token.matches(presented) => Ok(()),
-        Some(Ok(_)) => {
-            tracing::warn!("a request presented a wrong instructor token");
-            Err(unauthorized("the instructor token is not this server's"))
-        }
-    }
-}
-
-/// The instructor, or the request is refused before its body is read (401/403 before
-/// 400/415/422: an unauthorised caller learns nothing about the body it would need).
-pub struct Instructor;
-
-impl FromRequestParts<AppState> for Instructor {
-    type Rejection = ApiError;
-
-    async fn from_request_parts(parts: &mut Parts, s: &AppState) -> Result<Self, Self::Rejection> {
-        let c = match Credentials::from_request_parts(parts, s).await {
-            Ok(c) => c,
-            Err(never) => match never {},
-        };
-        authorize(s, &c).map(|()| Instructor)
-    }
 }
 
 /// The shipped labs, in teaching order.
@@ -178,7 +90,7 @@ pub(super) async fn get_variant(
     let lab = find(&id)?;
     let with_answers = credentials.presented();
     if with_answers {
-        authorize(&s, &credentials)?;
+        authorize(s.instructor.as_deref(), &credentials)?;
     }
     let view = s
         .manager

@@ -46,8 +46,15 @@ use utoipa_axum::routes;
 #[derive(Clone)]
 pub struct AppState {
     pub manager: Arc<Manager>,
-    /// The instructor token: answers of the teaching labs only with it ([`labs`]).
-    pub instructor: Option<Arc<crate::labs::InstructorToken>>,
+    /// The instructor token: answers of the teaching labs only with it ([`crate::auth`]).
+    pub instructor: crate::auth::ConfiguredToken,
+}
+
+/// The instructor token, for the [`crate::auth::Instructor`] extractor.
+impl axum::extract::FromRef<AppState> for crate::auth::ConfiguredToken {
+    fn from_ref(s: &AppState) -> Self {
+        s.instructor.clone()
+    }
 }
 
 type ApiResult<T> = Result<T, ApiError>;

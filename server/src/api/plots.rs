@@ -1,7 +1,8 @@
 //! A finished job's plots as SVG (`GET /v1/jobs/{id}/plots/{file}`).
 
 use super::results::finished_result;
-use super::{ApiResult, AppState, labs, parse_id};
+use super::{ApiResult, AppState, parse_id};
+use crate::auth;
 use crate::problem::{ApiError, ApiQuery, InRange};
 use axum::extract::{Path, State};
 use axum::http::header;
@@ -54,7 +55,7 @@ pub(super) async fn get_plot(
     State(s): State<AppState>,
     Path((id, file)): Path<(String, String)>,
     ApiQuery(q): ApiQuery<PlotQuery>,
-    credentials: labs::Credentials,
+    credentials: auth::Credentials,
 ) -> ApiResult<Response> {
     let id = parse_id(&id)?;
     let (w, h) = (

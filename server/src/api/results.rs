@@ -2,7 +2,8 @@
 //! (`GET /v1/jobs/{id}/series.csv`): a run's series, a sweep's table or a class's
 //! instructor sheet, with the CSV writers.
 
-use super::{ApiResult, AppState, labs, load, parse_id};
+use super::{ApiResult, AppState, load, parse_id};
+use crate::auth;
 use crate::problem::{ApiError, ApiQuery};
 use crate::store::JobRecord;
 use axum::extract::{Path, State};
@@ -19,11 +20,11 @@ use utoipa::IntoParams;
 pub(super) async fn finished_result(
     s: &AppState,
     id: u64,
-    credentials: &labs::Credentials,
+    credentials: &auth::Credentials,
 ) -> ApiResult<(JobRecord, String)> {
     let rec = load(&s.manager, id).await?;
     if rec.kind == JobKind::Class {
-        labs::authorize(s, credentials)?;
+        auth::authorize(s.instructor.as_deref(), credentials)?;
     }
     if rec.status != JobStatus::Succeeded {
         let why = match (&rec.status, &rec.error) {
@@ -73,7 +74,7 @@ pub(super) async fn get_result(
     State(s): State<AppState>,
     Path(id): Path<String>,
     ApiQuery(q): ApiQuery<ResultQuery>,
-    credentials: labs::Credentials,
+    credentials: auth::Credentials,
 ) -> ApiResult<Response> {
     let id = parse_id(&id)?;
     let series = q.series.unwrap_or(true);
@@ -222,7 +223,7 @@ pub fn sweep_csv(r: &SweepResult) -> CsvResult {
 pub(super) async fn get_series_csv(
     State(s): State<AppState>,
     Path(id): Path<String>,
-    credentials: labs::Credentials,
+    credentials: auth::Credentials,
 ) -> ApiResult<Response> {
     let id = parse_id(&id)?;
     let (rec, text) = finished_result(&s, id, &credentials).await?;

@@ -136,7 +136,7 @@ pub fn serve(args: ServeArgs) -> Result<(), Failure> {
     let instructor_token = args
         .instructor_token
         .as_deref()
-        .map(coopsim_server::labs::InstructorToken::new)
+        .map(coopsim_server::auth::InstructorToken::new)
         .transpose()
         .map_err(|e| bad("instructor-token", &e))?;
     let defaults = coopsim_server::ServeConfig::default();
