@@ -217,33 +217,56 @@ fn unreachable_singular_and_limit_solutions_are_clear_errors() {
         other => panic!("expected a singular refusal, got {other:?}"),
     }
     // A pose reached with joint 4 at -0.08, 0.01 from its upper limit -0.0698, solved from
-    // that very configuration: the solution stays there and is refused.
+    // that very configuration: before the limits were part of the solve, the solution
+    // stayed there and was refused; now another configuration of the same pose, every
+    // joint IK_LIMIT_MARGIN inside its range, is found.
     let sim = Simulation::new(&preset("panda_pair")).unwrap();
     let arm = &sim.model.arms[0];
     let mut q_star = sim.model.part(&sim.x0.q, 0);
     q_star[3] = -0.08;
     let mut kin = ArmKinematics::default();
     forward_kinematics(arm, &q_star, &mut kin);
-    match ik::solve(arm, &kin.tool, &q_star) {
+    let q = ik::solve(arm, &kin.tool, &q_star).unwrap();
+    let (dp, dr) = pose_error(arm, &q, &kin.tool);
+    assert!(dp < POSE_TOL && dr < POSE_TOL, "{dp:e} m {dr:e} rad");
+    assert_inside_ranges(arm, &q);
+    assert!(q[3] <= -0.0698 - ik::IK_LIMIT_MARGIN, "{q:?}");
+    // A pose that only a shoulder pan outside its range reaches (the PR2-like arm's wrist
+    // point behind it): the error names the worst joint of the best such configuration.
+    let s = pr2_scenario(0.7, 0.0);
+    let pr2 = Simulation::new(&s).unwrap();
+    let target = pr2_pan_out_of_range_target();
+    match ik::solve(
+        &pr2.model.arms[0],
+        &target,
+        &ik::mid_range(&pr2.model.arms[0]),
+    ) {
         Err(ik::IkFailure::JointLimit { joint, q, limits }) => {
-            assert_eq!(joint, 3);
+            let [lo, hi] = limits;
             assert!(
-                (q + 0.08).abs() < 1e-9 && limits[1] == -0.0698,
-                "{q} {limits:?}"
+                q < lo + ik::IK_LIMIT_MARGIN || q > hi - ik::IK_LIMIT_MARGIN,
+                "joint {joint} at {q} is inside {limits:?}"
             );
         }
         other => panic!("expected a joint-limit refusal, got {other:?}"),
     }
-    let t = kin.tool;
-    let qt = positive_scalar(t.quat());
-    let e = ik_error(
-        json!({"position": t.pos.as_slice(), "orientation": {"w": qt.w, "x": qt.i, "y": qt.j, "z": qt.k}}),
-        Some(json!(q_star.as_slice()[..7])),
-    );
+    let mut v = serde_json::to_value(&s).unwrap();
+    let qt = positive_scalar(target.quat());
+    v["object"]["grasps"][0] = json!({"position": [0.0, 0.0, 0.0], "orientation": id});
+    v["object"]["pose0"] = json!({
+        "position": target.pos.as_slice(),
+        "orientation": {"w": qt.w, "x": qt.i, "y": qt.j, "z": qt.k},
+    });
+    let e = Simulation::new(&serde_json::from_value(v).unwrap())
+        .unwrap_err()
+        .first()
+        .clone();
     assert_eq!(e.field, "/object/pose0", "{e}");
     assert!(
-        e.problem.contains("\"panda_joint4\" at -0.0800")
-            && e.problem.contains("within 0.02 of its range"),
+        e.problem
+            .starts_with("no configuration inside the joint ranges reaches the grasp of arm 1")
+            && e.problem.contains("outside its range")
+            && e.problem.contains("less a margin of 0.02"),
         "{e}"
     );
     // A seed of the wrong length names the field.
@@ -266,4 +289,158 @@ fn q0_and_pose0_are_exclusive() {
     v["arms"][1]["q_seed"] = json!(vec![0.0; 7]);
     let e = coopsim_api::scenario_from_value(v).unwrap_err();
     assert_eq!(e.first().field, "/arms/1/q_seed");
+}
+
+/// Two PR2-like arms from one URDF (`tests/fixtures/pr2_like_arms.urdf`, both chains from
+/// `torso_lift_link`), holding a bar `ahead` m in front of the torso at height `z`, the
+/// grasps 0.15 m either side of its middle, both grippers pointing forward (tool x = the
+/// world's x). The default seeds (no q_seed): the middle of each joint's range.
+fn pr2_scenario(ahead: f64, z: f64) -> coopsim_api::Scenario {
+    let urdf = std::fs::read_to_string(fixture_path("pr2_like_arms.urdf")).unwrap();
+    let mut v = serde_json::to_value(preset("panda_pair_ik")).unwrap();
+    let id = json!({"w": 1.0, "x": 0.0, "y": 0.0, "z": 0.0});
+    for (i, side) in ["l", "r"].iter().enumerate() {
+        let arm = &mut v["arms"][i];
+        arm["model"] = json!({
+            "urdf": urdf,
+            "base_link": "torso_lift_link",
+            "tip_link": format!("{side}_gripper_tool_frame"),
+        });
+        arm["base"] = json!({"position": [0.0, 0.0, 1.0], "orientation": id});
+        arm["tool"] = json!({"position": [0.0, 0.0, 0.0], "orientation": id});
+        arm.as_object_mut().unwrap().remove("q_seed");
+    }
+    v["object"]["grasps"] = json!([
+        {"position": [0.0, 0.15, 0.0], "orientation": id},
+        {"position": [0.0, -0.15, 0.0], "orientation": id},
+    ]);
+    v["object"]["pose0"] = json!({"position": [ahead, 0.0, 1.0 + z], "orientation": id});
+    serde_json::from_value(v).unwrap()
+}
+
+/// Every joint with limits at least [`ik::IK_LIMIT_MARGIN`] inside them.
+#[track_caller]
+fn assert_inside_ranges(arm: &coopsim_sim::model::ArmModel, q: &JVec) {
+    for j in 0..arm.n {
+        if let Some([lo, hi]) = arm.joints[j].limits {
+            assert!(
+                q[j] >= lo + ik::IK_LIMIT_MARGIN && q[j] <= hi - ik::IK_LIMIT_MARGIN,
+                "{} at {} outside [{lo}, {hi}] less the margin",
+                arm.joint_names[j],
+                q[j]
+            );
+        }
+    }
+}
+
+/// A tool pose of the PR2-like left arm that no shoulder pan inside its range reaches:
+/// the wrist point W (0.18 m behind the tool along its x axis) 0.78 m from the pan axis at
+/// azimuth -2.35 rad, at shoulder height, the tool pointing 0.8 rad below the horizontal.
+/// The shoulder (0.1 m out along the pan direction phi) reaches at most 0.4 + 0.321 m, so
+/// |W - S(phi)|^2 = 0.78^2 + 0.1^2 - 2 (0.078) cos(-2.35 - phi) <= 0.721^2 needs
+/// |phi + 2.35| < 0.886 (mod 2 pi), and the pan range [-0.7146, 2.2854] is at least
+/// 1.63 rad away on both sides; phi = -2.35 reaches it (|W - S| = 0.68 m).
+fn pr2_pan_out_of_range_target() -> Frame {
+    let theta: f64 = -2.35;
+    let down: f64 = 0.8;
+    let rot = Mat3::new(
+        theta.cos(),
+        -theta.sin(),
+        0.0,
+        theta.sin(),
+        theta.cos(),
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    ) * Mat3::new(
+        down.cos(),
+        0.0,
+        down.sin(),
+        0.0,
+        1.0,
+        0.0,
+        -down.sin(),
+        0.0,
+        down.cos(),
+    );
+    // The torso (the chains' base) at (0, 0, 1), the pan axis at y = 0.188.
+    let w = Vec3::new(0.78 * theta.cos(), 0.188 + 0.78 * theta.sin(), 1.0);
+    Frame::new(rot, w + rot * Vec3::x() * 0.18)
+}
+
+/// The issue-25 set-up: from the default seeds (the middle of each range) the unbounded
+/// solver ended every time at a wrist flex of +0.7..+1.4 rad, outside [-2.094, 0], and the
+/// set-up failed, although the same grasp is reached inside the ranges (forearm roll + pi,
+/// wrist flex negated, wrist roll + pi).
+#[test]
+fn pr2_like_arms_grasping_a_bar_ahead_solve_inside_their_joint_ranges() {
+    for ahead in [0.6, 0.7, 0.85] {
+        for z in [0.0, -0.1] {
+            let s = pr2_scenario(ahead, z);
+            let sim = match Simulation::new(&s) {
+                Ok(sim) => sim,
+                Err(e) => panic!("bar {ahead} m ahead, {z} m: {e}"),
+            };
+            let mut data = ChainData::default();
+            update_positions(&sim.model, &sim.x0.q, &mut data);
+            assert!(
+                lin(&data.drift).norm() < 1e-11 && ang(&data.drift).norm() < 1e-11,
+                "drift {:?}",
+                data.drift
+            );
+            for (i, arm) in sim.model.arms.iter().enumerate() {
+                let q = sim.model.part(&sim.x0.q, i);
+                assert_inside_ranges(arm, &q);
+                // Continuous joints within pi of the seed (0).
+                for j in [2, 4, 6] {
+                    assert!(q[j].abs() <= std::f64::consts::PI, "{q:?}");
+                }
+            }
+        }
+    }
+}
+
+/// Poses of random configurations inside the ranges, solved from a start far away (the
+/// middle of every range pushed to 0.95 of the way to a limit, alternating): every
+/// solution reaches the pose with every joint inside its range less the margin, for the
+/// built-in arms (PUMA 560: one-sided-free ranges; Panda: the one-sided elbow and
+/// [-3.07, -0.07] joint 4; UR5: +-2 pi).
+#[test]
+fn solutions_from_far_starts_stay_inside_the_ranges_of_every_builtin_arm() {
+    let mut rng = TestRng::new(11);
+    for name in ["inconsistent_pd", "panda_pair", "panda_ur5"] {
+        let sim = Simulation::new(&preset(name)).unwrap();
+        for arm in &sim.model.arms {
+            let mut seed = ik::mid_range(arm);
+            for j in 0..arm.n {
+                if let Some([lo, hi]) = arm.joints[j].limits {
+                    seed[j] = if j % 2 == 0 { lo } else { hi } * 0.95 + 0.05 * seed[j];
+                }
+            }
+            let mut solved = 0;
+            let mut tried = 0;
+            while tried < 12 {
+                let q_star = random_q(&mut rng, arm);
+                let mut kin = ArmKinematics::default();
+                forward_kinematics(arm, &q_star, &mut kin);
+                if ik::singularity_measure(arm, &kin) < 1e-2 {
+                    continue;
+                }
+                tried += 1;
+                if let Ok(q) = ik::solve(arm, &kin.tool, &seed) {
+                    let (dp, dr) = pose_error(arm, &q, &kin.tool);
+                    assert!(
+                        dp < POSE_TOL && dr < POSE_TOL,
+                        "{}: {dp:e} m {dr:e} rad",
+                        arm.name
+                    );
+                    assert_inside_ranges(arm, &q);
+                    solved += 1;
+                }
+            }
+            // Every pose has a solution inside the ranges (q*); the starts find most.
+            assert!(solved >= 10, "{}: {solved} of {tried} solved", arm.name);
+        }
+    }
 }

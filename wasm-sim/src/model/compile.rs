@@ -215,15 +215,19 @@ fn solve_ik(
     grasp: &Frame,
 ) -> Result<JVec, ValidationErrors> {
     let m = &arm.model;
-    let seed = match &s.arms[i].q_seed {
-        Some(v) => arm_vector(v, m.n, &format!("/arms/{i}/q_seed"), "q_seed", m)?,
-        None => arm.ready,
+    // The given seed first, then the robot's ready pose, then perturbed starts.
+    let seeds = match &s.arms[i].q_seed {
+        Some(v) => vec![
+            arm_vector(v, m.n, &format!("/arms/{i}/q_seed"), "q_seed", m)?,
+            arm.ready,
+        ],
+        None => vec![arm.ready],
     };
     let target = pose0.compose(grasp);
-    ik::solve(m, &target, &seed).map_err(|f| {
+    ik::solve_seeded(m, &target, &seeds).map_err(|f| {
         let problem = match f {
             ik::IkFailure::Unreachable { position, angle } => format!(
-                "arm {} cannot reach its grasp of the object at object.pose0: the inverse kinematics (from {}) ends {position:.3e} m and {angle:.3e} rad away from it; move the object or the arm's base, or give a q_seed near a solution",
+                "arm {} cannot reach its grasp of the object at object.pose0 inside its joint ranges: the inverse kinematics (from {}, the ready pose and perturbed starts) ends at best {position:.3e} m and {angle:.3e} rad away from it; move the object or the arm's base, or give a q_seed near a solution",
                 i + 1,
                 if s.arms[i].q_seed.is_some() { "q_seed" } else { "the default seed" },
             ),
@@ -233,12 +237,12 @@ fn solve_ik(
                 ik::IK_SINGULARITY_TOLERANCE
             ),
             ik::IkFailure::JointLimit { joint, q, limits } => format!(
-                "the configuration that reaches the grasp of arm {} puts joint {:?} at {q:.4}, within {} of its range [{}, {}]; move the object or give another q_seed",
+                "no configuration inside the joint ranges reaches the grasp of arm {} (from every start tried); the best one that reaches it puts joint {:?} at {q:.4}, outside its range [{}, {}] less a margin of {}; move the object or give another q_seed",
                 i + 1,
                 m.joint_names.get(joint).map_or("?", String::as_str),
-                ik::IK_LIMIT_MARGIN,
                 limits[0],
-                limits[1]
+                limits[1],
+                ik::IK_LIMIT_MARGIN,
             ),
         };
         err("/object/pose0", problem)

@@ -7,6 +7,12 @@
 //! a redundant arm the self-motion is then resolved toward the seed by gradient
 //! projection, `dq = J^+ e + (I - J^+ J) (q_seed - q) / 2`, so the solution is the one
 //! nearest the seed on its self-motion manifold (locally).
+//!
+//! Joint limits are part of the solve: every iterate stays in the joint box (the ranges
+//! less [`IK_LIMIT_MARGIN`]) by an active set and projection, continuous joints are
+//! wrapped to within pi of the seed, and when a start ends at a limit, or singular, the
+//! next is tried (the given seeds, half turns of the continuous joints, starts drawn in
+//! the box) before giving up.
 
 use crate::dynamics::arm::{ArmKinematics, forward_kinematics};
 use crate::dynamics::cholesky::Cholesky;
@@ -21,7 +27,7 @@ pub const IK_MAX_ITERATIONS: usize = 500;
 /// A solution whose scaled Jacobian has a singular-value ratio below this is refused as
 /// too close to a singularity (see [`singularity_measure`]).
 pub const IK_SINGULARITY_TOLERANCE: f64 = 1e-3;
-/// A solution closer than this to a joint limit is refused [rad, m].
+/// The solver keeps every joint at least this far inside its limits [rad, m].
 pub const IK_LIMIT_MARGIN: f64 = 0.02;
 
 /// The arm's length scale [m]: the sum of the distances between successive joint points
@@ -63,11 +69,12 @@ pub fn pose_error(tool: &Frame, target: &Frame) -> Vec6 {
 /// Why no configuration was found.
 #[derive(Debug, Clone, PartialEq)]
 pub enum IkFailure {
-    /// The target pose is out of reach from the seed: the closest pose found.
+    /// The target pose is out of reach inside the joint box: the closest pose found.
     Unreachable { position: f64, angle: f64 },
     /// The solution is at (near) a singularity.
     Singular { measure: f64 },
-    /// The solution is within [`IK_LIMIT_MARGIN`] of (or beyond) joint `joint`'s limits.
+    /// The pose is reached only outside the joint box: joint `joint` at `q`, outside
+    /// `limits` less [`IK_LIMIT_MARGIN`] (the worst joint of the best such configuration).
     JointLimit {
         joint: usize,
         q: f64,
@@ -103,11 +110,82 @@ fn weighted(e: &Vec6, l: f64) -> f64 {
     (lin(e) / l).norm_squared() + ang(e).norm_squared()
 }
 
-/// Solves `FK(q) = target` for the tool frame, starting at `seed`.
-pub fn solve(model: &ArmModel, target: &Frame, seed: &JVec) -> Result<JVec, IkFailure> {
+/// The joint box the solver keeps to: each limited joint's range shrunk by
+/// [`IK_LIMIT_MARGIN`] on both sides (its middle if the range is narrower than that), and
+/// (-inf, inf) for a joint without limits. The box of an unbounded attempt is all
+/// (-inf, inf).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct JointBox {
+    lo: JVec,
+    hi: JVec,
+}
+
+impl JointBox {
+    fn unbounded() -> Self {
+        Self {
+            lo: JVec::repeat(f64::NEG_INFINITY),
+            hi: JVec::repeat(f64::INFINITY),
+        }
+    }
+
+    fn of(model: &ArmModel) -> Self {
+        let mut b = Self::unbounded();
+        for j in 0..model.n {
+            if let Some([lo, hi]) = model.joints[j].limits {
+                let (l, h) = (lo + IK_LIMIT_MARGIN, hi - IK_LIMIT_MARGIN);
+                if l <= h {
+                    (b.lo[j], b.hi[j]) = (l, h);
+                } else {
+                    let mid = 0.5 * (lo + hi);
+                    (b.lo[j], b.hi[j]) = (mid, mid);
+                }
+            }
+        }
+        b
+    }
+
+    /// The nearest point of the box (`max`/`min`, not `clamp`: no panic on any input, and
+    /// a value inside stays bit for bit what it was).
+    fn project(&self, q: &JVec, n: usize) -> JVec {
+        let mut p = *q;
+        for j in 0..n {
+            p[j] = p[j].max(self.lo[j]).min(self.hi[j]);
+        }
+        p
+    }
+
+    /// True when `dq` moves joint `j`, which sits on a face of the box, further out.
+    fn pushes_out(&self, q: &JVec, dq: &JVec, j: usize) -> bool {
+        (q[j] <= self.lo[j] && dq[j] < 0.0) || (q[j] >= self.hi[j] && dq[j] > 0.0)
+    }
+
+    /// How far joint `j` at `q` is outside the box (0 inside).
+    fn violation(&self, q: f64, j: usize) -> f64 {
+        (self.lo[j] - q).max(q - self.hi[j]).max(0.0)
+    }
+}
+
+/// Where one descent ended.
+struct Attempt {
+    q: JVec,
+    kin: ArmKinematics,
+    e: Vec6,
+    /// Both errors below [`IK_TOLERANCE`] (or, after the last iteration, a thousand times
+    /// that).
+    reached: bool,
+}
+
+/// Damped least squares from `seed`, kept inside `bounds` by an active set: a joint on a
+/// face of the box whose step would take it further out is held (its Jacobian column and
+/// its part of the redundancy pull are zeroed) and the step recomputed, and every trial is
+/// projected into the box. Inside the box (no joint on a face) the iteration is exactly the
+/// unbounded one, so a solve that never touches a limit gives the same bits as before the
+/// limits were part of it.
+fn descend(model: &ArmModel, target: &Frame, seed: &JVec, bounds: &JointBox) -> Attempt {
     let n = model.n;
     let mut kin = ArmKinematics::default();
-    let mut q = *seed;
+    let seed = bounds.project(seed, n);
+    let mut q = seed;
     forward_kinematics(model, &q, &mut kin);
     let l = reach(model, &kin).max(1e-3);
     let mut e = pose_error(&kin.tool, target);
@@ -117,15 +195,6 @@ pub fn solve(model: &ArmModel, target: &Frame, seed: &JVec) -> Result<JVec, IkFa
     let mut reached = false;
     for _ in 0..IK_MAX_ITERATIONS {
         let close = lin(&e).norm() < IK_TOLERANCE && ang(&e).norm() < IK_TOLERANCE;
-        let pull = if redundant && close {
-            null_space(&kin.jacobian, &((seed - q) * 0.5), n).unwrap_or_else(JVec::zeros)
-        } else {
-            JVec::zeros()
-        };
-        if close && pull.amax() < 1e-10 {
-            reached = true;
-            break;
-        }
         // Scale the linear rows so that the damping weighs metres and radians alike.
         let mut js = kin.jacobian;
         let mut es = e;
@@ -135,14 +204,49 @@ pub fn solve(model: &ArmModel, target: &Frame, seed: &JVec) -> Result<JVec, IkFa
             }
             es[r] /= l;
         }
+        let mut held = [false; MAX_JOINTS];
+        let mut jac = kin.jacobian;
         let mut accepted = false;
-        for _ in 0..20 {
+        'damping: for _ in 0..20 {
             let damping = if close { 0.0 } else { lambda };
-            let Some(step) = damped_step(&js, &es, n, damping) else {
-                lambda *= 10.0;
-                continue;
+            // The active set: hold the joints that the step (and pull) would push out of
+            // the box, and recompute; at most n rounds, usually none.
+            let (step, pull) = loop {
+                let Some(step) = damped_step(&js, &es, n, damping) else {
+                    lambda *= 10.0;
+                    continue 'damping;
+                };
+                let pull = if redundant && close {
+                    let mut v = (seed - q) * 0.5;
+                    for j in 0..n {
+                        if held[j] {
+                            v[j] = 0.0;
+                        }
+                    }
+                    null_space(&jac, &v, n).unwrap_or_else(JVec::zeros)
+                } else {
+                    JVec::zeros()
+                };
+                let mut more = false;
+                for j in 0..n {
+                    if !held[j] && bounds.pushes_out(&q, &(step + pull), j) {
+                        held[j] = true;
+                        more = true;
+                        for r in 0..6 {
+                            js[(r, j)] = 0.0;
+                            jac[(r, j)] = 0.0;
+                        }
+                    }
+                }
+                if !more {
+                    break (step, pull);
+                }
             };
-            let trial = q + step + pull;
+            if close && pull.amax() < 1e-10 {
+                reached = true;
+                break 'damping;
+            }
+            let trial = bounds.project(&(q + step + pull), n);
             let mut k2 = ArmKinematics::default();
             forward_kinematics(model, &trial, &mut k2);
             let e2 = pose_error(&k2.tool, target);
@@ -158,35 +262,193 @@ pub fn solve(model: &ArmModel, target: &Frame, seed: &JVec) -> Result<JVec, IkFa
             }
             lambda *= 4.0;
         }
-        if !accepted {
+        if reached || !accepted {
             break;
         }
     }
     if !reached {
-        let close = lin(&e).norm() < IK_TOLERANCE * 1e3 && ang(&e).norm() < IK_TOLERANCE * 1e3;
-        if !close {
-            return Err(IkFailure::Unreachable {
-                position: lin(&e).norm(),
-                angle: ang(&e).norm(),
-            });
-        }
+        reached = lin(&e).norm() < IK_TOLERANCE * 1e3 && ang(&e).norm() < IK_TOLERANCE * 1e3;
     }
-    for j in 0..n {
-        if let Some([lo, hi]) = model.joints[j].limits
-            && (q[j] < lo + IK_LIMIT_MARGIN || q[j] > hi - IK_LIMIT_MARGIN)
+    Attempt { q, kin, e, reached }
+}
+
+/// Continuous joints (revolute without limits) turned by whole turns to within pi of the
+/// seed (left as they are when already there, so that their bits do not change).
+fn wrap_continuous(model: &ArmModel, q: &mut JVec, seed: &JVec) {
+    use std::f64::consts::{PI, TAU};
+    for j in 0..model.n {
+        let joint = &model.joints[j];
+        if joint.kind == crate::model::JointType::Revolute
+            && joint.limits.is_none()
+            && (q[j] - seed[j]).abs() > PI
         {
-            return Err(IkFailure::JointLimit {
-                joint: j,
-                q: q[j],
-                limits: [lo, hi],
-            });
+            q[j] = seed[j] + (q[j] - seed[j] - TAU * ((q[j] - seed[j]) / TAU).round());
         }
     }
-    let measure = singularity_measure(model, &kin);
+}
+
+/// Extra starts of the solver after the given ones, deterministic (a fixed generator):
+/// first every combination of half turns of the first [`IK_FLIPPED_JOINTS`] continuous
+/// joints (a wrist's roll, flex and roll reach the same frame with the flex negated and
+/// both rolls turned by pi, which a solver cannot find by descending), then
+/// [`IK_RANDOM_SEEDS`] drawn uniformly in the joint box (continuous joints within pi of
+/// the first seed, unlimited prismatic joints at it).
+fn perturbed_seeds(model: &ArmModel, base: &JVec, bounds: &JointBox) -> Vec<JVec> {
+    let n = model.n;
+    let continuous: Vec<usize> = (0..n)
+        .filter(|&j| {
+            model.joints[j].kind == crate::model::JointType::Revolute
+                && model.joints[j].limits.is_none()
+        })
+        .take(IK_FLIPPED_JOINTS)
+        .collect();
+    let mut seeds = Vec::new();
+    for pattern in 1..(1usize << continuous.len()) {
+        let mut q = *base;
+        for (bit, &j) in continuous.iter().enumerate() {
+            if pattern & (1 << bit) != 0 {
+                q[j] += std::f64::consts::PI;
+            }
+        }
+        seeds.push(q);
+    }
+    // SplitMix64 (as in sim::rng, which model/ does not import).
+    let mut state: u64 = 0x1C0F_FEE5_EED5_0001;
+    let mut uniform = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..IK_RANDOM_SEEDS {
+        let mut q = *base;
+        for j in 0..n {
+            let u = uniform();
+            if bounds.lo[j].is_finite() && bounds.hi[j].is_finite() {
+                q[j] = bounds.lo[j] + u * (bounds.hi[j] - bounds.lo[j]);
+            } else if model.joints[j].kind == crate::model::JointType::Revolute {
+                q[j] = base[j] + (2.0 * u - 1.0) * std::f64::consts::PI;
+            }
+        }
+        seeds.push(q);
+    }
+    seeds
+}
+
+/// Half turns of up to this many continuous joints are tried as seeds (2^3 - 1 = 7 starts).
+pub const IK_FLIPPED_JOINTS: usize = 3;
+/// Starts drawn in the joint box after the given seeds and the half turns.
+pub const IK_RANDOM_SEEDS: usize = 8;
+
+/// One bounded attempt from `seed` (projected into the joint box), with the checks of a
+/// solution: the pose reached, not near a singularity. It never returns
+/// [`IkFailure::JointLimit`]: the box keeps every joint [`IK_LIMIT_MARGIN`] inside its
+/// range.
+pub fn solve_once(model: &ArmModel, target: &Frame, seed: &JVec) -> Result<JVec, IkFailure> {
+    let a = descend(model, target, seed, &JointBox::of(model));
+    check(model, seed, a)
+}
+
+fn check(model: &ArmModel, seed: &JVec, a: Attempt) -> Result<JVec, IkFailure> {
+    if !a.reached {
+        return Err(IkFailure::Unreachable {
+            position: lin(&a.e).norm(),
+            angle: ang(&a.e).norm(),
+        });
+    }
+    let measure = singularity_measure(model, &a.kin);
     if measure < IK_SINGULARITY_TOLERANCE {
         return Err(IkFailure::Singular { measure });
     }
+    let mut q = a.q;
+    wrap_continuous(model, &mut q, seed);
     Ok(q)
+}
+
+/// Solves `FK(q) = target` for the tool frame inside the joint limits, starting at `seed`
+/// (see [`solve_seeded`]).
+pub fn solve(model: &ArmModel, target: &Frame, seed: &JVec) -> Result<JVec, IkFailure> {
+    solve_seeded(model, target, &[*seed])
+}
+
+/// Solves `FK(q) = target` for the tool frame with every joint at least
+/// [`IK_LIMIT_MARGIN`] inside its range, trying the starts in order and returning the
+/// first solution: `seeds` (the given seed, then e.g. the robot's ready pose), then the
+/// [`perturbed_seeds`] of the first. Each start is a bounded descent ([`descend`]); the
+/// first one is usually the last (a solve that stays inside the box gives the bits of the
+/// unbounded solver).
+///
+/// When no start gives a solution, the failure is the most useful of them: the pose
+/// reached inside the box but only near a singularity ([`IkFailure::Singular`], the best
+/// measure), else reached only outside the box ([`IkFailure::JointLimit`]: unbounded
+/// descents from the same starts; of those that reach the pose at a regular
+/// configuration, the one whose worst joint is least outside, and that joint), else the
+/// closest pose found inside the box.
+pub fn solve_seeded(model: &ArmModel, target: &Frame, seeds: &[JVec]) -> Result<JVec, IkFailure> {
+    let Some(first) = seeds.first() else {
+        return solve_seeded(model, target, &[mid_range(model)]);
+    };
+    let bounds = JointBox::of(model);
+    let mut starts: Vec<JVec> = seeds.to_vec();
+    starts.extend(perturbed_seeds(model, first, &bounds));
+    let mut closest: Option<IkFailure> = None;
+    let mut closest_cost = f64::INFINITY;
+    let mut singular: Option<f64> = None;
+    for s in &starts {
+        let a = descend(model, target, s, &bounds);
+        let cost = lin(&a.e).norm() + ang(&a.e).norm();
+        match check(model, first, a) {
+            Ok(q) => return Ok(q),
+            Err(IkFailure::Singular { measure }) => {
+                singular = Some(singular.map_or(measure, |m: f64| m.max(measure)));
+            }
+            Err(f) => {
+                if cost < closest_cost {
+                    closest_cost = cost;
+                    closest = Some(f);
+                }
+            }
+        }
+    }
+    // Reached inside the box, but only near a singularity.
+    if let Some(measure) = singular {
+        return Err(IkFailure::Singular { measure });
+    }
+    // Not reached inside the box: say which joint keeps the pose out of it.
+    let free = JointBox::unbounded();
+    let mut best: Option<(f64, IkFailure)> = None;
+    for s in &starts {
+        let a = descend(model, target, s, &free);
+        if !a.reached || singularity_measure(model, &a.kin) < IK_SINGULARITY_TOLERANCE {
+            continue;
+        }
+        let mut q = a.q;
+        wrap_continuous(model, &mut q, first);
+        let (v, j) = (0..model.n)
+            .map(|j| (bounds.violation(q[j], j), j))
+            .fold((0.0, 0), |m, v| if v.0 > m.0 { v } else { m });
+        if v > 0.0
+            && let Some(limits) = model.joints[j].limits
+            && best.as_ref().is_none_or(|(b, _)| v < *b)
+        {
+            best = Some((
+                v,
+                IkFailure::JointLimit {
+                    joint: j,
+                    q: q[j],
+                    limits,
+                },
+            ));
+        }
+    }
+    if let Some((_, f)) = best {
+        return Err(f);
+    }
+    Err(closest.unwrap_or(IkFailure::Unreachable {
+        position: f64::INFINITY,
+        angle: f64::INFINITY,
+    }))
 }
 
 /// The default seed of an arm without one: the middle of each joint's range (0 for a joint
@@ -199,4 +461,31 @@ pub fn mid_range(model: &ArmModel) -> JVec {
         }
     }
     q
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The IK preset's arms are solved from their ready poses without touching a limit, so
+    /// the bounded descent gives the unbounded one's bits (the preset's q0 did not change
+    /// when the limits became part of the solve), and the set-up returns them.
+    #[test]
+    fn a_descent_that_stays_inside_the_box_is_the_unbounded_one_bit_for_bit() {
+        let s = crate::sim::presets::preset("panda_pair_ik")
+            .expect("preset")
+            .scenario;
+        let sim = crate::Simulation::new(&s).expect("the IK preset compiles");
+        let pose0 = frame_from_wire(s.object.pose0.as_ref().expect("pose0"));
+        let ready = jvec(crate::model::builtin::PANDA.ready);
+        for i in 0..2 {
+            let arm = &sim.model.arms[i];
+            let target = pose0.compose(&frame_from_wire(&s.object.grasps[i]));
+            let bounded = descend(arm, &target, &ready, &JointBox::of(arm));
+            let free = descend(arm, &target, &ready, &JointBox::unbounded());
+            assert!(bounded.reached);
+            assert_eq!(bounded.q, free.q, "arm {i}");
+            assert_eq!(sim.model.part(&sim.x0.q, i), bounded.q, "arm {i}");
+        }
+    }
 }
