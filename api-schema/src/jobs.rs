@@ -33,6 +33,15 @@ pub struct JobRequest {
     pub label: Option<String>,
 }
 
+/// The JSON pointers into a scenario that a request may name (a sweep's grid axis or
+/// perturbation, a preset's override), as an ECMA-262 regular expression (the dialect of
+/// OpenAPI's `pattern`): one or more RFC 6901 reference tokens, each non-empty, with `~`
+/// only in the escapes `~0` and `~1`. No field of a scenario has an empty name, so `"/"`
+/// (the root's empty key), `"/sim/"` and `"/sim//dt"` never name one and the server
+/// refuses them (422); the schema says so instead of admitting every string that starts
+/// with `/`. That the pointer exists in the base scenario stays a 422 of its own.
+pub const SCENARIO_POINTER_PATTERN: &str = "^(/([^/~]|~[01])+)+$";
+
 /// The base scenario of a sweep: `{"scenario": ...}` or `{"preset": NAME, "overrides": {...}}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
