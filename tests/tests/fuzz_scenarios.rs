@@ -24,8 +24,10 @@
 //!
 //! Budget: each fuzz test runs `DEFAULT_CASES` cases (about 60 s for the file in the dev
 //! profile on a 2-core machine). `COOPSIM_FUZZ_CASES=N` sets the cases per test,
-//! `COOPSIM_FUZZ_SECONDS=S` runs each test for S seconds instead, `COOPSIM_FUZZ_SEED=U64`
-//! fixes the random seed (printed at the start and in every failure), e.g.
+//! `COOPSIM_FUZZ_SECONDS=S` runs each test for S seconds instead (with a new seed from the
+//! clock), `COOPSIM_FUZZ_SEED=U64` sets the random seed (printed at the start and in every
+//! failure; `clock` for a new one; by default a fixed seed per test, so that CI checks the
+//! same inputs every run), e.g.
 //!
 //! ```text
 //! COOPSIM_FUZZ_SECONDS=600 cargo test -p coopsim-tests --test fuzz_scenarios -- --nocapture
@@ -34,7 +36,7 @@
 //! A failure prints the minimal (shrunk) list of mutations and the input text. Each test
 //! ends with a summary on stderr (`--nocapture`): inputs per second, how many were
 //! rejected where, the fields named most, and messages that show a NaN or an infinity
-//! computed from finite input (a hint of a wrong diagnosis; reported, not failed).
+//! computed from finite input (a wrong diagnosis: the test fails on any).
 //! `COOPSIM_FUZZ_SAVE=DIR` saves those inputs; the ignored test `replay` runs saved inputs
 //! (`COOPSIM_FUZZ_REPLAY=FILE_OR_DIR`) through the same checks.
 //!
@@ -2658,12 +2660,19 @@ fn fuzz(name: &str, default_cases: u32, strategy: BoxedStrategy<Plan>) {
     let _ = seeds();
     let cases: u32 = env("COOPSIM_FUZZ_CASES").unwrap_or(default_cases);
     let seconds: Option<f64> = env("COOPSIM_FUZZ_SECONDS");
-    let seed: u64 = env("COOPSIM_FUZZ_SEED").unwrap_or_else(|| {
-        let t = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64);
-        t ^ (name.len() as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-    });
+    // A fixed seed per test unless asked otherwise, so that CI (and `cargo test`) checks
+    // the same inputs every time and a failure there is reproducible; a time-limited
+    // exploration (COOPSIM_FUZZ_SECONDS) or COOPSIM_FUZZ_SEED=clock draws a new one.
+    let seed_text: Option<String> = env("COOPSIM_FUZZ_SEED");
+    let fixed = DEFAULT_FUZZ_SEED ^ (name.len() as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let seed: u64 = match seed_text.as_deref() {
+        Some("clock") => clock_seed(name),
+        Some(t) => t
+            .parse()
+            .unwrap_or_else(|_| panic!("COOPSIM_FUZZ_SEED={t:?} is not a u64 or \"clock\"")),
+        None if seconds.is_some() => clock_seed(name),
+        None => fixed,
+    };
     eprintln!("{name}: COOPSIM_FUZZ_SEED={seed}");
     let stats = Stats {
         name: name.to_string(),
@@ -2705,6 +2714,30 @@ fn fuzz(name: &str, default_cases: u32, strategy: BoxedStrategy<Plan>) {
         }
     }
     eprintln!("{}", stats.summary(name, start.elapsed().as_secs_f64()));
+    // A message that shows a NaN or an infinity computed from the input is a wrong
+    // diagnosis: a finding, and a failure.
+    let found = stats.suspicious.lock().expect("stats");
+    assert!(
+        found.is_empty(),
+        "{name} (COOPSIM_FUZZ_SEED={seed}): {} messages show a computed NaN or infinity:\n  {}",
+        found.len(),
+        found
+            .iter()
+            .take(8)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join("\n  ")
+    );
+}
+
+/// The seed of the fuzz tests when none is given (see [`fuzz`]).
+const DEFAULT_FUZZ_SEED: u64 = 0x00C0_0951_F022_5EED;
+
+fn clock_seed(name: &str) -> u64 {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    t ^ (name.len() as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -3037,34 +3070,60 @@ fn a_deep_urdf_tree_is_read_on_a_small_stack() {
 /// the fix (4 s measured at 8000 links, quadratic), 0.06-0.3 s after. Timed in CPU time of the test's own
 /// thread, not wall-clock time: on a loaded machine (CI beside other builds, or the
 /// fuzzers of this file at nice 19) the wall-clock time was 11 s; CPU time is what the
-/// algorithm costs. The bound is far from both figures.
+/// algorithm costs. Two sizes are compared (their ratio tells linear from quadratic on
+/// any machine), not one size against an absolute bound.
 #[test]
 fn reading_a_large_urdf_takes_linear_time() {
-    const BOUND_CPU_SECS: f64 = 5.0;
-    let doc = panda_pair_with_urdf(panda_with_extra_links("panda_link0", 16_000, false));
-    let text = doc.to_string();
-    let (cpu0, wall0) = (thread_cpu_seconds(), Instant::now());
-    let o = outcome(&text);
-    let (cpu, wall) = (
-        thread_cpu_seconds().zip(cpu0).map(|(b, a)| b - a),
-        wall0.elapsed().as_secs_f64(),
-    );
-    eprintln!(
-        "a {} byte scenario compiled and ran in {cpu:?} s of CPU, {wall:.2} s wall-clock",
-        text.len()
-    );
-    assert!(matches!(o, Outcome::Ran(Ok(_))), "{o:?}");
-    let cpu = cpu.expect("Linux's /proc/thread-self/stat gives the thread's CPU time");
+    // Linear time gives a CPU-time ratio of about 8 between 16 000 and 2000 extra links
+    // (less with the run's fixed cost; 5.5 measured between 16 000 and 4000, where 4 is
+    // linear: caches), quadratic time 64 (it was): the bound is near their geometric
+    // middle, a ratio, so the machine's speed and load cancel.
+    const SIZES: [usize; 2] = [2000, 16_000];
+    const MAX_RATIO: f64 = 22.0;
+    let mut cpu = [0.0; 2];
+    for (k, n) in SIZES.into_iter().enumerate() {
+        let doc = panda_pair_with_urdf(panda_with_extra_links("panda_link0", n, false));
+        let text = doc.to_string();
+        let (cpu0, wall0) = (thread_cpu_seconds(), Instant::now());
+        let o = outcome(&text);
+        let c = thread_cpu_seconds()
+            .zip(cpu0)
+            .map(|(b, a)| b - a)
+            .expect("Linux's /proc/thread-self/schedstat gives the thread's CPU time");
+        eprintln!(
+            "a {} byte scenario ({n} extra links) compiled and ran in {c:.3} s of CPU, {:.2} s wall-clock",
+            text.len(),
+            wall0.elapsed().as_secs_f64()
+        );
+        assert!(matches!(o, Outcome::Ran(Ok(_))), "{o:?}");
+        cpu[k] = c;
+    }
+    let ratio = cpu[1] / cpu[0].max(1e-6);
     assert!(
-        cpu < BOUND_CPU_SECS,
-        "a {} byte scenario took {cpu:.1} s of CPU to compile",
-        text.len()
+        ratio < MAX_RATIO,
+        "{} extra links took {ratio:.1} times the CPU time of {} ({:.3} s against {:.3} s)",
+        SIZES[1],
+        SIZES[0],
+        cpu[1],
+        cpu[0]
     );
 }
 
-/// CPU time (user + system) of the calling thread, from `/proc/thread-self/stat`
+/// CPU time of the calling thread [s]: the first field of `/proc/thread-self/schedstat`
+/// (time on a CPU, in nanoseconds), else user + system time from `/proc/thread-self/stat`
 /// (fields 14 and 15, in clock ticks of 1/100 s, Linux's fixed USER_HZ for /proc).
 fn thread_cpu_seconds() -> Option<f64> {
+    if let Some(ns) = std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse::<f64>().ok())
+    {
+        return Some(ns * 1e-9);
+    }
+    thread_cpu_ticks()
+}
+
+/// CPU time (user + system) of the calling thread, from `/proc/thread-self/stat`.
+fn thread_cpu_ticks() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
     // Field 2 (the name) is in parentheses and may hold spaces: count after the last ')'.
     let rest = &stat[stat.rfind(')')? + 1..];

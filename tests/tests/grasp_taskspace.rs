@@ -173,6 +173,26 @@ fn relative_rotation_of_pi_is_an_error_not_garbage() {
     let q2 = Quat::new((theta / 2.0).cos(), 0.0, 0.0, (theta / 2.0).sin());
     let c = cooperative(&Vec3::zeros(), &q1, &Vec3::x(), &q2).unwrap();
     assert!((quat_angle(&c.q_a) - theta / 2.0).abs() < 1e-9);
+    // Every output in closed form: Q_a = Q_1 Q_k turns by theta/2 about z (4), p_a is the
+    // midpoint (1), p_r = p_2 - p_1 (5), Q_r = Q_2 (7, eta_r > 0). The square root near pi
+    // (eta_r = 5e-7) keeps about 1e-10 of Q_k.
+    const NEAR_PI: f64 = 1e-9;
+    assert_close(
+        "Q_a",
+        &[c.q_a.w, c.q_a.i, c.q_a.j, c.q_a.k],
+        &[(theta / 4.0).cos(), 0.0, 0.0, (theta / 4.0).sin()],
+        NEAR_PI,
+        0.0,
+    );
+    assert_close("p_a", c.p_a.as_slice(), &[0.5, 0.0, 0.0], 1e-15, 0.0);
+    assert_close("p_r", c.p_r.as_slice(), &[1.0, 0.0, 0.0], 1e-15, 0.0);
+    assert_close(
+        "Q_r",
+        &[c.q_r.w, c.q_r.i, c.q_r.j, c.q_r.k],
+        &[q2.w, q2.i, q2.j, q2.k],
+        1e-15,
+        0.0,
+    );
 }
 
 #[test]

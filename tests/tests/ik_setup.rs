@@ -195,7 +195,10 @@ fn unreachable_singular_and_limit_solutions_are_clear_errors() {
     assert_eq!(e.field, "/object/pose0");
     assert!(e.problem.contains("cannot reach its grasp"), "{e}");
     assert!(e.problem.contains(" m and "), "{e}");
-    // Stretched straight up over arm 1's base: a singular configuration.
+    // Stretched straight up over arm 1's base, near the straight-elbow singularity
+    // (joint 4 at 0, outside its range [-3.0718, -0.0698]): with the limits bounding the
+    // solve no start reaches it inside the ranges, and a singular configuration outside
+    // them is no candidate, so the error is this one and no other.
     let up = json!({"w": 1.0, "x": 0.0, "y": 0.0, "z": 0.0});
     let stretched = ik_error(
         json!({"position": [-0.62, 0.0, 1.19], "orientation": up}),
@@ -203,7 +206,9 @@ fn unreachable_singular_and_limit_solutions_are_clear_errors() {
     );
     assert_eq!(stretched.field, "/object/pose0");
     assert!(
-        stretched.problem.contains("singularity") || stretched.problem.contains("cannot reach"),
+        stretched.problem.starts_with(
+            "arm 1 cannot reach its grasp of the object at object.pose0 inside its joint ranges"
+        ),
         "{stretched}"
     );
     // A PUMA pose with the wrist straight (q5 = 0: axes 4 and 6 align) is a singularity.

@@ -52,8 +52,9 @@ fn six_labs_ship_and_validate() {
     let all = labs::labs();
     assert_eq!(all.len(), 6, "every shipped lab parses and validates");
     let mut ids: Vec<&str> = all.iter().map(|l| l.id.as_str()).collect();
+    ids.sort_unstable();
     ids.dedup();
-    assert_eq!(ids.len(), 6);
+    assert_eq!(ids.len(), 6, "lab ids are unique");
     for text in labs::LAB_FILES {
         labs::parse(text).unwrap();
     }
@@ -76,7 +77,13 @@ fn variants_are_deterministic_and_in_range() {
     assert_eq!(a, b, "the same id (blanks trimmed) gives the same variant");
     let c = labs::variant(&l, labs::seed_of("student-18"), None).unwrap();
     assert_ne!(a.values, c.values);
+    assert_eq!(
+        a.values.len(),
+        l.variant.len(),
+        "one value per varied parameter"
+    );
     for (v, p) in a.values.iter().zip(&l.variant) {
+        assert_eq!(v.path, p.path, "the values in the lab's order");
         assert!(v.value >= p.low && v.value <= p.high, "{v:?}");
         let scaled = v.value * 10f64.powi(p.decimals as i32);
         assert!(
