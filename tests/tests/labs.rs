@@ -238,12 +238,18 @@ fn lab6_answers_follow_53_and_44() {
     for seed in seeds() {
         let (v, a) = labs::answers_of(&l, seed).unwrap();
         let kpo = value(&v, "/controller/kp_ori");
+        // At t = 0 the arms are at rest with both tool frames at the object point and
+        // the set-point turned by 0.05 rad, on the antipodal branch: each end-effector
+        // error has eta = -cos(0.025), |eps| = sin(0.025), so (44) gives exactly
+        // V = 2 k_pO [(1 + cos 0.025)^2 + sin^2 0.025] = 4 k_pO (1 + cos 0.025), just
+        // below 8 k_pO (53). The preset's q0 closes the grasp to about 1e-11.
+        const START_CLOSURE: f64 = 1e-9;
         assert_close(
-            "q1 V = 8 k_pO (53)",
+            "q1 V = 4 k_pO (1 + cos 0.025), next to 8 k_pO (53)",
             &[num(&a, "q1")],
-            &[8.0 * kpo],
+            &[4.0 * kpo * (1.0 + (0.05f64 / 2.0).cos())],
             0.0,
-            0.002,
+            START_CLOSURE,
         );
         assert!(
             num(&a, "q2") < 1e-6,
