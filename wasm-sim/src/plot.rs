@@ -362,6 +362,7 @@ mod tests {
         let f = tick_formatter(0.069795, 0.069810);
         let labels: Vec<String> = (0..7).map(|k| f(&(0.069795 + k as f64 * 2.5e-6))).collect();
         let mut unique = labels.clone();
+        unique.sort_unstable();
         unique.dedup();
         assert_eq!(unique.len(), labels.len(), "{labels:?}");
         assert_eq!(tick_formatter(0.0, 4.0)(&2.0), "2.0");
@@ -389,6 +390,31 @@ mod tests {
                 draw_run(&area, &r, kind, Some(0.1)).unwrap();
             }
             assert!(svg.contains("<polyline"), "{kind:?} drew no line");
+            // Every line's points are finite and on the canvas, and some line moves (a
+            // series of NaN, or one collapsed to a point, would pass the check above).
+            let mut moving = false;
+            for line in svg.split("<polyline").skip(1) {
+                let points = line
+                    .split_once("points=\"")
+                    .and_then(|(_, rest)| rest.split_once('"'))
+                    .map(|(p, _)| p)
+                    .unwrap_or_else(|| panic!("{kind:?}: a polyline without points"));
+                let xy: Vec<(f64, f64)> = points
+                    .split_whitespace()
+                    .map(|pair| {
+                        let (x, y) = pair.split_once(',').expect("x,y");
+                        (x.parse().expect("x"), y.parse().expect("y"))
+                    })
+                    .collect();
+                for &(x, y) in &xy {
+                    assert!(
+                        (0.0..=640.0).contains(&x) && (0.0..=480.0).contains(&y),
+                        "{kind:?}: point ({x}, {y}) off the canvas"
+                    );
+                }
+                moving |= xy.windows(2).any(|w| w[0] != w[1]);
+            }
+            assert!(moving, "{kind:?}: no line has two different points");
         }
     }
 }
