@@ -15,7 +15,7 @@ use crate::jobs::Limits;
 use serde_json::{Value, json};
 
 fn pointer_schema() -> Value {
-    json!({ "type": "string", "pattern": "^/", "description": "A JSON pointer into the scenario (RFC 6901), e.g. `/controller/sigma/0`." })
+    json!({ "type": "string", "pattern": coopsim_api::SCENARIO_POINTER_PATTERN, "description": "A JSON pointer into the scenario (RFC 6901), e.g. `/controller/sigma/0`." })
 }
 
 fn label_schema() -> Value {
@@ -25,7 +25,7 @@ fn label_schema() -> Value {
 fn overrides_schema() -> Value {
     json!({
         "type": ["object", "null"],
-        "propertyNames": { "pattern": "^/" },
+        "propertyNames": { "pattern": coopsim_api::SCENARIO_POINTER_PATTERN },
         "additionalProperties": {},
         "description": "Values to set in the preset's scenario, keyed by JSON pointer (RFC 6901), e.g. `{\"/controller/sigma/0\": 0.5, \"/sim/duration\": 20}`."
     })
