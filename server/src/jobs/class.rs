@@ -10,6 +10,7 @@
 //!
 //! [`JobStore::put_sweep_row`]: crate::store::JobStore::put_sweep_row
 
+use super::sweep::assemble_rows;
 use super::{
     CANCEL_FAILED, CANCEL_NONE, CANCEL_USER, LiveJob, Manager, PUBLISH_EVERY, internal, lock,
     panic_message, resolved,
@@ -296,23 +297,9 @@ impl Manager {
         // of earlier attempts included), off the executor.
         let assembled = self
             .with_store(move |store| {
-                let rows = store.sweep_rows(id)?;
-                let rows: Vec<LabClassRow> = rows
-                    .iter()
-                    .map(|(i, text)| {
-                        serde_json::from_str(text)
-                            .map_err(|e| StoreError(format!("stored row {i} unreadable: {e}")))
-                    })
-                    .collect::<Result<_, _>>()?;
-                if rows.len() != total as usize {
-                    return Err(StoreError(format!(
-                        "{} of the {total} rows are stored",
-                        rows.len()
-                    )));
-                }
-                let sheet =
-                    class_labs::class_sheet(&spec.lab, rows, started.elapsed().as_secs_f64());
-                serde_json::to_string(&sheet).map_err(|e| StoreError(e.to_string()))
+                assemble_rows(store, id, total, |rows: Vec<LabClassRow>| {
+                    class_labs::class_sheet(&spec.lab, rows, started.elapsed().as_secs_f64())
+                })
             })
             .await;
         let result = match assembled {
