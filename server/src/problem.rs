@@ -113,7 +113,13 @@ impl IntoResponse for ApiError {
 impl From<crate::store::StoreError> for ApiError {
     fn from(e: crate::store::StoreError) -> Self {
         tracing::error!(error = %e, "store failure");
-        ApiError::unavailable(e.to_string())
+        let transient = e.is_transient();
+        let mut a = ApiError::unavailable(e.to_string());
+        if transient {
+            // The store should answer again soon (a restart, a full disk freed).
+            a.retry_after = Some(crate::store::retry::RETRY_AFTER_S);
+        }
+        a
     }
 }
 

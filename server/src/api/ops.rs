@@ -8,7 +8,8 @@ use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use coopsim_api::Problem;
 
-/// Liveness and readiness: 200 when the store answers, 503 otherwise.
+/// Liveness and readiness: 200 when the store answers, 503 otherwise (also while its
+/// last write failed on a full disk, or its last call found it unavailable).
 #[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, description = "Healthy", body = Object), (status = 503, description = "Unhealthy or shutting down", body = Problem, content_type = "application/problem+json")))]
 pub(super) async fn healthz(State(s): State<AppState>) -> ApiResult<Json<serde_json::Value>> {
     let (counts, database) = s
@@ -17,6 +18,15 @@ pub(super) async fn healthz(State(s): State<AppState>) -> ApiResult<Json<serde_j
         .await?;
     if s.manager.is_shutting_down() {
         return Err(ApiError::unavailable("the server is shutting down"));
+    }
+    if let Some((fault, message)) = s.manager.health.fault() {
+        let what = match fault {
+            crate::store::Fault::Full => "full",
+            _ => "unavailable",
+        };
+        let mut e = ApiError::unavailable(format!("the job store is {what}: {message}"));
+        e.retry_after = Some(crate::store::retry::RETRY_AFTER_S);
+        return Err(e);
     }
     Ok(Json(serde_json::json!({
         "status": "ok",

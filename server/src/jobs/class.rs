@@ -91,7 +91,10 @@ impl Manager {
                 ),
             });
         }
-        let done: BTreeSet<u32> = match self.with_store(move |s| s.sweep_rows(id)).await {
+        let done: BTreeSet<u32> = match self
+            .persist("reading a class's rows", move |s| s.sweep_rows(id))
+            .await
+        {
             Ok(rows) => rows.into_iter().map(|(i, _)| i).collect(),
             Err(e) => {
                 return failed(internal(format!("cannot read the finished students: {e}")));
@@ -244,10 +247,12 @@ impl Manager {
                 }
                 let stored = match serde_json::to_string(&row) {
                     Ok(text) => {
-                        m.with_store(move |s| s.put_sweep_row(id, index, &text))
-                            .await
+                        m.persist("a student's row", move |s| {
+                            s.put_sweep_row(id, index, &text)
+                        })
+                        .await
                     }
-                    Err(e) => Err(StoreError(format!("student {index}: {e}"))),
+                    Err(e) => Err(StoreError::permanent(format!("student {index}: {e}"))),
                 };
                 match stored {
                     Ok(RowStored::Done { .. } | RowStored::Last) => {}
@@ -296,7 +301,7 @@ impl Manager {
         // Every student has a row in the store: the sheet is assembled from them (rows
         // of earlier attempts included), off the executor.
         let assembled = self
-            .with_store(move |store| {
+            .persist("assembling a class sheet", move |store| {
                 assemble_rows(store, id, total, |rows: Vec<LabClassRow>| {
                     class_labs::class_sheet(&spec.lab, rows, started.elapsed().as_secs_f64())
                 })

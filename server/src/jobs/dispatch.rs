@@ -7,7 +7,8 @@ use super::{
     CANCEL_FAILED, CANCEL_SHUTDOWN, CANCEL_USER, JobSpec, LiveJob, Manager, internal, lock,
     panic_message,
 };
-use crate::store::{Claimed, JobRecord, Outcome, Started};
+use crate::store::retry;
+use crate::store::{Claimed, JobRecord, JobStore, Outcome, Started, StoreError};
 use crate::time::now_ms;
 use coopsim_api::{JobStatus, Progress};
 use futures_util::FutureExt;
@@ -25,6 +26,7 @@ impl Manager {
         let mut shutdown = self.shutdown_tx.subscribe();
         let lease = self.limits.lease();
         let idle_wait = Duration::from_millis((lease / 2).max(50) as u64);
+        let mut backoff = retry::Backoff::new();
         loop {
             let permit = tokio::select! {
                 p = self.permits.clone().acquire_owned() => match p {
@@ -38,10 +40,13 @@ impl Manager {
             }
             let owner = self.instance.clone();
             let claimed = self
-                .with_store(move |store| store.claim(&owner, now_ms(), lease))
+                .store_once(Arc::new(move |store: &dyn JobStore| {
+                    store.claim(&owner, now_ms(), lease)
+                }))
                 .await;
             let wait = match claimed {
                 Ok(Some(item)) => {
+                    backoff = retry::Backoff::new();
                     self.active_tasks.fetch_add(1, Ordering::SeqCst);
                     lock(&self.held).insert((item.job, item.index));
                     let m = self.clone();
@@ -54,10 +59,16 @@ impl Manager {
                     });
                     continue;
                 }
-                Ok(None) => idle_wait,
+                Ok(None) => {
+                    backoff = retry::Backoff::new();
+                    idle_wait
+                }
                 Err(e) => {
-                    tracing::error!(error = %e, "cannot claim work; retrying in a second");
-                    Duration::from_secs(1)
+                    let wait = backoff.next_wait();
+                    if backoff.failures == 1 || !e.is_transient() {
+                        tracing::error!(error = %e, "cannot claim work; trying again");
+                    }
+                    wait
                 }
             };
             drop(permit);
@@ -145,11 +156,23 @@ impl Manager {
         }
     }
 
+    /// A store failure `what` of job `id` that ends it: a permanent one fails it; a
+    /// transient one is left only at a shutdown (the work runs again after its lease).
+    pub(super) async fn store_failed(&self, id: u64, what: &str, e: StoreError) {
+        if e.is_transient() {
+            tracing::warn!(job = id, error = %e, "{what} at shutdown; the work runs again");
+        } else {
+            self.fail_job(id, internal(format!("{what}: {e}"))).await;
+        }
+    }
+
     /// Gives an item back to the store (a shutdown interrupted it).
     pub(super) async fn release(&self, item: Claimed) {
         let owner = self.instance.clone();
         if let Err(e) = self
-            .with_store(move |store| store.release(&item, &owner))
+            .persist("giving work back", move |store| {
+                store.release(&item, &owner)
+            })
             .await
         {
             tracing::error!(job = item.job, error = %e, "cannot give the work back; it is taken over when its lease expires");
@@ -172,7 +195,9 @@ impl Manager {
         }
         let max_attempts = self.limits.max_attempts;
         let (rec, spec) = match self
-            .with_store(move |store| store.start(&item, now_ms(), max_attempts))
+            .persist("a job's start", move |store| {
+                store.start(&item, now_ms(), max_attempts)
+            })
             .await
         {
             Ok(Started::Running { record, spec }) => (record, spec),
@@ -183,8 +208,7 @@ impl Manager {
             }
             Ok(Started::NotQueued) => return, // cancelled or deleted meanwhile
             Err(e) => {
-                self.fail_job(id, internal(format!("the job could not start: {e}")))
-                    .await;
+                self.store_failed(id, "the job could not start", e).await;
                 self.release(item).await;
                 return;
             }
@@ -265,7 +289,10 @@ impl Manager {
             return;
         }
         if flag == CANCEL_FAILED && !matches!(outcome, Outcome::Failed { .. }) {
-            return; // the run that could not be stored has ended the job
+            // The run that could not be stored has ended the job; this item goes back
+            // (nothing if the job's failure was recorded: its items are gone).
+            self.release(item).await;
+            return;
         }
         let outcome = if flag == CANCEL_USER {
             Outcome::Cancelled
@@ -279,7 +306,9 @@ impl Manager {
         };
         let end_ms = now_ms();
         let written = self
-            .with_store(move |store| store.finish(id, outcome, &progress, end_ms))
+            .persist("a job's end", move |store| {
+                store.finish(id, outcome.clone(), &progress, end_ms)
+            })
             .await;
         match written {
             Ok(true) => {
@@ -309,7 +338,7 @@ impl Manager {
                 } else {
                     "the end of the job could not be stored"
                 };
-                self.fail_job(id, internal(format!("{what}: {e}"))).await;
+                self.store_failed(id, what, e).await;
             }
         }
     }

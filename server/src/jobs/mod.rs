@@ -41,7 +41,8 @@ pub use class::ClassSpec;
 
 use crate::metrics::Metrics;
 use crate::pool::SimPool;
-use crate::store::{AsyncReader, JobRecord, JobStore, NewJob, StoreError, queued};
+use crate::store::retry::{self, Health};
+use crate::store::{AsyncReader, Claimed, JobRecord, JobStore, NewJob, StoreError, queued};
 use crate::time::now_ms;
 use coopsim_api::{JobError, JobKind, JobStatus, Progress, Scenario, SweepBase, SweepSpec};
 use coopsim_sim::sim::batch::BATCH_LANES;
@@ -49,7 +50,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tokio::sync::{Notify, Semaphore, watch};
 
 /// Limits of the service, all configurable.
@@ -237,6 +238,8 @@ pub struct Manager {
     shutdown_tx: watch::Sender<bool>,
     active_tasks: AtomicU64,
     idle: Notify,
+    /// What the store's last calls said (`/healthz`).
+    pub health: Health,
 }
 
 fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
@@ -305,6 +308,7 @@ impl Manager {
             shutdown_tx: watch::Sender::new(false),
             active_tasks: AtomicU64::new(0),
             idle: Notify::new(),
+            health: Health::default(),
         });
         tracing::info!(instance = %m.instance, queued, "job manager started");
         if let Some(remote) = store.wakeups() {
@@ -327,21 +331,94 @@ impl Manager {
     /// One job's record: on this runtime where the store reads asynchronously
     /// (PostgreSQL), else on the blocking pool.
     pub async fn get(&self, id: u64) -> Result<Option<JobRecord>, StoreError> {
-        match &self.reader {
-            Some(r) => r.get(id).await,
-            None => self.with_store(move |store| store.get(id)).await,
+        let Some(r) = &self.reader else {
+            return self.with_store(move |store| store.get(id)).await;
+        };
+        let deadline = Instant::now() + retry::HANDLER_BUDGET;
+        let mut backoff = retry::Backoff::new();
+        loop {
+            let out = r.get(id).await;
+            self.health.record(&out);
+            match out {
+                Err(e) if e.is_transient() && !self.is_shutting_down() => {
+                    let wait = backoff.next_wait();
+                    if Instant::now() + wait > deadline {
+                        return Err(e);
+                    }
+                    tokio::time::sleep(wait).await;
+                }
+                out => return out,
+            }
         }
     }
 
-    /// Runs a store call on the blocking pool (the store is synchronous).
-    pub async fn with_store<T: Send + 'static>(
+    /// A store call on the blocking pool, once (the store is synchronous); its outcome
+    /// recorded for `/healthz` ([`Manager::store_health`]).
+    async fn store_once<T: Send + 'static>(
         &self,
-        f: impl FnOnce(&dyn JobStore) -> Result<T, StoreError> + Send + 'static,
+        f: Arc<dyn Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync>,
     ) -> Result<T, StoreError> {
         let store = self.store.clone();
-        tokio::task::spawn_blocking(move || f(&*store))
+        let out = tokio::task::spawn_blocking(move || f(&*store))
             .await
-            .map_err(|e| StoreError(format!("store task failed: {e}")))?
+            .map_err(|e| StoreError::permanent(format!("store task failed: {e}")))?;
+        self.health.record(&out);
+        out
+    }
+
+    /// A store call from a request handler: tried again after a transient failure
+    /// ([`StoreError::is_transient`]) for at most [`retry::HANDLER_BUDGET`], then the
+    /// failure (answered 503 with `Retry-After`).
+    pub async fn with_store<T: Send + 'static>(
+        &self,
+        f: impl Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync + 'static,
+    ) -> Result<T, StoreError> {
+        let f: Arc<dyn Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync> = Arc::new(f);
+        let deadline = Instant::now() + retry::HANDLER_BUDGET;
+        let mut backoff = retry::Backoff::new();
+        loop {
+            match self.store_once(f.clone()).await {
+                Err(e) if e.is_transient() && !self.is_shutting_down() => {
+                    let wait = backoff.next_wait();
+                    if Instant::now() + wait > deadline {
+                        return Err(e);
+                    }
+                    tokio::time::sleep(wait).await;
+                }
+                out => return out,
+            }
+        }
+    }
+
+    /// A store call of a worker: tried again after every transient failure, with capped
+    /// backoff, until the store answers (what the call writes, a result or a row, waits
+    /// in memory meanwhile), fails for good, or the server shuts down (then the transient
+    /// failure: the caller leaves the item to its lease, and the work runs again).
+    pub(crate) async fn persist<T: Send + 'static>(
+        &self,
+        what: &str,
+        f: impl Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync + 'static,
+    ) -> Result<T, StoreError> {
+        let f: Arc<dyn Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync> = Arc::new(f);
+        let mut backoff = retry::Backoff::new();
+        loop {
+            match self.store_once(f.clone()).await {
+                Err(e) if e.is_transient() && !self.is_shutting_down() => {
+                    let wait = backoff.next_wait();
+                    if backoff.failures == 1 {
+                        tracing::warn!(error = %e, "{what}: the store does not answer; trying again until it does");
+                    }
+                    tokio::time::sleep(wait).await;
+                }
+                Ok(v) => {
+                    if backoff.failures > 0 {
+                        tracing::info!(tries = backoff.failures + 1, "{what}: stored");
+                    }
+                    return Ok(v);
+                }
+                Err(e) => return Err(e),
+            }
+        }
     }
 
     /// Validates a submission (`resolve`: CPU work that compiles the scenario or the
@@ -407,7 +484,7 @@ impl Manager {
             label: sub.label,
             name: sub.name,
             spec: serde_json::to_string(&sub.spec)
-                .map_err(|e| SubmitError::Store(StoreError(format!("job spec: {e}"))))?,
+                .map_err(|e| SubmitError::Store(StoreError::permanent(format!("job spec: {e}"))))?,
             progress: sub.progress,
         };
         let keep = self.limits.max_stored_jobs;
@@ -420,7 +497,11 @@ impl Manager {
                     return Ok(Err(waiting));
                 }
                 let rec = store.insert(&job, now_ms())?;
-                store.prune(keep)?;
+                // Not a failure of the submission (its job is stored, and a retry of
+                // this call would store it twice): the next submission prunes.
+                if let Err(e) = store.prune(keep) {
+                    tracing::warn!(error = %e, "cannot prune finished jobs");
+                }
                 Ok(Ok(rec))
             })
             .await
@@ -532,7 +613,7 @@ impl Manager {
         tracing::error!(job = id, error = %error.message, "job failed");
         let e = error.clone();
         let stored = self
-            .with_store(move |store| {
+            .persist("a job's failure", move |store| {
                 store.fail(id, &e, now_ms())?;
                 store.get(id)
             })
@@ -546,6 +627,26 @@ impl Manager {
             other => {
                 if let Err(e) = other {
                     tracing::error!(job = id, error = %e, "cannot record the failure; the job runs again later");
+                    // Its items go back to the queue (this instance's heartbeat would
+                    // renew their leases for ever).
+                    let items: Vec<u32> = lock(&self.held)
+                        .iter()
+                        .filter(|(j, _)| *j == id)
+                        .map(|(_, i)| *i)
+                        .collect();
+                    for index in items {
+                        let item = Claimed {
+                            job: id,
+                            index,
+                            attempts: 0,
+                            released: 0,
+                            took_over: false,
+                        };
+                        let owner = self.instance.clone();
+                        let _ = self
+                            .with_store(move |store| store.release(&item, &owner))
+                            .await;
+                    }
                 }
                 let Some(live) = self.live_job(id) else {
                     return;

@@ -107,7 +107,7 @@ impl Manager {
             .await;
         let (plan, durations) = resolved("sweep", planned)?;
         let stored = self
-            .with_store(move |s| s.sweep_rows(id))
+            .persist("reading a sweep's rows", move |s| s.sweep_rows(id))
             .await
             .map_err(|e| internal(format!("cannot read the finished runs: {e}")))?
             .len() as u32;
@@ -287,7 +287,9 @@ impl Manager {
         let lease = self.limits.lease();
         let max = u32::try_from(self.limits.lanes().saturating_sub(1)).unwrap_or(0);
         let claimed = match self
-            .with_store(move |s| s.claim_more(id, &owner, now_ms(), lease, max))
+            .store_once(Arc::new(move |s: &dyn JobStore| {
+                s.claim_more(id, &owner, now_ms(), lease, max)
+            }))
             .await
         {
             Ok(c) => c,
@@ -309,7 +311,9 @@ impl Manager {
                 );
             }
             match self
-                .with_store(move |store| store.start(&item, now_ms(), max_attempts))
+                .persist("a run's start", move |store| {
+                    store.start(&item, now_ms(), max_attempts)
+                })
                 .await
             {
                 Ok(Started::Running { record, .. }) => {
@@ -345,7 +349,9 @@ impl Manager {
         let item = run.item;
         let owner = self.instance.clone();
         if let Err(e) = self
-            .with_store(move |store| store.unclaim(&item, &owner))
+            .store_once(Arc::new(move |store: &dyn JobStore| {
+                store.unclaim(&item, &owner)
+            }))
             .await
         {
             tracing::warn!(job = item.job, run = item.index, error = %e, "cannot give a run back; it runs here alone");
@@ -400,10 +406,10 @@ impl Manager {
         let row = sweep::row(&ctx.plan, index, outcome);
         let stored = match serde_json::to_string(&row) {
             Ok(text) => {
-                self.with_store(move |s| s.put_sweep_row(id, index, &text))
+                self.persist("a sweep's row", move |s| s.put_sweep_row(id, index, &text))
                     .await
             }
-            Err(e) => Err(StoreError(format!("row {index}: {e}"))),
+            Err(e) => Err(StoreError::permanent(format!("row {index}: {e}"))),
         };
         match stored {
             Ok(RowStored::NotRunning) => {
@@ -428,11 +434,9 @@ impl Manager {
             }
             Err(e) => {
                 live.stop(CANCEL_FAILED);
-                self.fail_job(
-                    id,
-                    internal(format!("the row of run {index} could not be stored: {e}")),
-                )
-                .await;
+                let what = format!("the row of run {index} could not be stored");
+                self.store_failed(id, &what, e).await;
+                self.release(item).await;
             }
         }
     }
@@ -557,7 +561,7 @@ impl Manager {
         let started = ctx.started;
         let plan_ctx = ctx.clone();
         let assembled = self
-            .with_store(move |store| {
+            .persist("assembling a sweep", move |store| {
                 assemble_rows(store, id, total, |rows: Vec<SweepRow>| {
                     sweep::table(&plan_ctx.plan, rows, started.elapsed().as_secs_f64())
                 })
@@ -593,14 +597,14 @@ pub(super) fn assemble_rows<R: DeserializeOwned, T: Serialize>(
         .iter()
         .map(|(i, text)| {
             serde_json::from_str(text)
-                .map_err(|e| StoreError(format!("stored row {i} unreadable: {e}")))
+                .map_err(|e| StoreError::permanent(format!("stored row {i} unreadable: {e}")))
         })
         .collect::<Result<_, _>>()?;
     if rows.len() != total as usize {
-        return Err(StoreError(format!(
+        return Err(StoreError::permanent(format!(
             "{} of the {total} rows are stored",
             rows.len()
         )));
     }
-    serde_json::to_string(&build(rows)).map_err(|e| StoreError(e.to_string()))
+    serde_json::to_string(&build(rows)).map_err(|e| StoreError::permanent(e.to_string()))
 }

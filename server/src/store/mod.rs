@@ -16,6 +16,7 @@
 //! the async executor.
 
 mod postgres;
+pub mod retry;
 mod sqlite;
 
 pub use postgres::{CLAIM_SEARCH as PG_CLAIM_SEARCH, PgStore};
@@ -27,13 +28,67 @@ use std::pin::Pin;
 use std::sync::Arc;
 
 /// A storage failure (I/O, a corrupt file, a full disk, the database unreachable).
-/// Reported as 503.
+/// Reported as 503; a [`Fault::Unavailable`] or [`Fault::Full`] one is retried first
+/// ([`retry`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct StoreError(pub String);
+pub struct StoreError {
+    pub message: String,
+    pub fault: Fault,
+}
+
+/// Whether a store call that failed may succeed when tried again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// The database cannot answer now and will later: the connection was lost or
+    /// refused, the pool timed out, a serialisation failure or deadlock, an
+    /// administrator's shutdown, a database still starting, read-only after a failover,
+    /// SQLite busy or locked. Nothing of the call was kept (a transaction that did not
+    /// commit), or it is idempotent to repeat.
+    Unavailable,
+    /// The disk (or the database's size limit) is full: writes fail until space
+    /// returns; reads go on.
+    Full,
+    /// Trying again gives the same error (a corrupt file, a value the store refuses,
+    /// a bug): the job that needs the call ends `failed`.
+    Permanent,
+}
+
+impl StoreError {
+    /// A failure that trying again does not cure.
+    pub fn permanent(message: impl Into<String>) -> StoreError {
+        StoreError {
+            message: message.into(),
+            fault: Fault::Permanent,
+        }
+    }
+    /// A failure that passes (see [`Fault::Unavailable`]).
+    pub fn unavailable(message: impl Into<String>) -> StoreError {
+        StoreError {
+            message: message.into(),
+            fault: Fault::Unavailable,
+        }
+    }
+    /// Whether the call may succeed when tried again ([`Fault::Unavailable`] or
+    /// [`Fault::Full`]).
+    pub fn is_transient(&self) -> bool {
+        self.fault != Fault::Permanent
+    }
+    /// The same fault with `context` before the message.
+    pub fn context(self, context: impl std::fmt::Display) -> StoreError {
+        StoreError {
+            message: format!("{context}: {}", self.message),
+            fault: self.fault,
+        }
+    }
+}
 
 impl std::fmt::Display for StoreError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "job store: {}", self.0)
+        write!(f, "job store: {}", self.message)?;
+        if self.fault == Fault::Permanent {
+            write!(f, " (a permanent error)")?;
+        }
+        Ok(())
     }
 }
 

@@ -8,9 +8,9 @@
 //! idle dispatcher at once.
 
 use super::{
-    AsyncReader, Claimed, ClusterCounts, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome,
-    ReadFuture, RowStored, Started, StoreError, StoreResult, gave_up_message, record_columns,
-    released_column,
+    AsyncReader, Claimed, ClusterCounts, Fault, GAVE_UP, JobRecord, JobState, JobStore, NewJob,
+    Outcome, ReadFuture, RowStored, Started, StoreError, StoreResult, gave_up_message,
+    record_columns, released_column,
 };
 use coopsim_api::{JobError, JobKind, JobStatus, Progress};
 use deadpool_postgres::{Manager, ManagerConfig, Pool, RecyclingMethod};
@@ -21,17 +21,85 @@ use tokio_postgres::{NoTls, Row};
 
 impl From<tokio_postgres::Error> for StoreError {
     fn from(e: tokio_postgres::Error) -> Self {
+        let fault = pg_fault(&e);
         // The server's own message (e.g. "relation ... does not exist") when there is one.
-        match e.as_db_error() {
-            Some(db) => StoreError(format!("postgres: {}", db.message())),
-            None => StoreError(format!("postgres: {e}")),
-        }
+        let message = match e.as_db_error() {
+            Some(db) => format!("postgres: {}", db.message()),
+            None => format!("postgres: {e}"),
+        };
+        StoreError { message, fault }
     }
+}
+
+/// Whether a driver error passes: by its SQLSTATE when the server sent one, else (no
+/// answer from the server) when the connection failed or closed.
+fn pg_fault(e: &tokio_postgres::Error) -> Fault {
+    use tokio_postgres::error::SqlState;
+    if let Some(code) = e.code() {
+        let c = code.code();
+        let unavailable = c.starts_with("08") // connection exception
+            || *code == SqlState::T_R_SERIALIZATION_FAILURE
+            || *code == SqlState::T_R_DEADLOCK_DETECTED
+            || *code == SqlState::ADMIN_SHUTDOWN
+            || *code == SqlState::CRASH_SHUTDOWN
+            || *code == SqlState::CANNOT_CONNECT_NOW
+            || *code == SqlState::QUERY_CANCELED
+            || *code == SqlState::READ_ONLY_SQL_TRANSACTION // a standby after a failover
+            || *code == SqlState::TOO_MANY_CONNECTIONS
+            || *code == SqlState::OUT_OF_MEMORY
+            || *code == SqlState::LOCK_NOT_AVAILABLE;
+        return if *code == SqlState::DISK_FULL {
+            Fault::Full
+        } else if unavailable {
+            Fault::Unavailable
+        } else {
+            Fault::Permanent
+        };
+    }
+    if e.is_closed() || io_source(e) {
+        return Fault::Unavailable;
+    }
+    // The driver's own kinds without a source: "error connecting to server", "timeout
+    // waiting for server", "unexpected message from server", "error communicating ...".
+    let text = e.to_string();
+    if [
+        "connect",
+        "timeout",
+        "communicating",
+        "unexpected message",
+        "closed",
+    ]
+    .iter()
+    .any(|k| text.contains(k))
+    {
+        Fault::Unavailable
+    } else {
+        Fault::Permanent
+    }
+}
+
+/// Whether an I/O error is among the causes of `e` (a refused or reset connection).
+fn io_source(e: &(dyn std::error::Error + 'static)) -> bool {
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        if c.is::<std::io::Error>() {
+            return true;
+        }
+        cause = c.source();
+    }
+    false
 }
 
 impl From<deadpool_postgres::PoolError> for StoreError {
     fn from(e: deadpool_postgres::PoolError) -> Self {
-        StoreError(format!("postgres pool: {e}"))
+        use deadpool_postgres::PoolError;
+        match e {
+            PoolError::Backend(e) => StoreError::from(e).context("postgres pool"),
+            PoolError::Timeout(_) | PoolError::PostCreateHook(_) => {
+                StoreError::unavailable(format!("postgres pool: {e}"))
+            }
+            other => StoreError::permanent(format!("postgres pool: {other}")),
+        }
     }
 }
 
@@ -133,7 +201,7 @@ pub struct PgStore {
 }
 
 fn bad(what: &str) -> StoreError {
-    StoreError(format!("bad {what} in the job table"))
+    StoreError::permanent(format!("bad {what} in the job table"))
 }
 
 fn record(r: &Row) -> StoreResult<JobRecord> {
@@ -169,7 +237,7 @@ fn int(n: u32) -> i32 {
 }
 
 fn progress_json(p: &Progress) -> StoreResult<String> {
-    serde_json::to_string(p).map_err(|e| StoreError(format!("progress: {e}")))
+    serde_json::to_string(p).map_err(|e| StoreError::permanent(format!("progress: {e}")))
 }
 
 async fn drop_work(tx: &deadpool_postgres::Transaction<'_>, id: i64) -> StoreResult<()> {
@@ -227,10 +295,10 @@ impl PgStore {
             .thread_name("coopsim-pg")
             .enable_all()
             .build()
-            .map_err(|e| StoreError(format!("postgres runtime: {e}")))?;
+            .map_err(|e| StoreError::permanent(format!("postgres runtime: {e}")))?;
         let config: tokio_postgres::Config = url
             .parse()
-            .map_err(|e| StoreError(format!("bad database URL: {e}")))?;
+            .map_err(|e| StoreError::permanent(format!("bad database URL: {e}")))?;
         let pool_of = |size: usize| {
             let manager = Manager::from_config(
                 config.clone(),
@@ -245,7 +313,7 @@ impl PgStore {
                 .wait_timeout(Some(Duration::from_secs(10)))
                 .create_timeout(Some(Duration::from_secs(5)))
                 .build()
-                .map_err(|e| StoreError(format!("postgres pool: {e}")))
+                .map_err(|e| StoreError::permanent(format!("postgres pool: {e}")))
         };
         let pool = pool_of(pool_size.max(2))?;
         let reader = Arc::new(PgReader {
@@ -266,7 +334,7 @@ impl PgStore {
     fn block<T>(&self, f: impl std::future::Future<Output = StoreResult<T>>) -> StoreResult<T> {
         match &self.rt {
             Some(rt) => rt.block_on(f),
-            None => Err(StoreError("postgres store closed".into())),
+            None => Err(StoreError::permanent("postgres store closed")),
         }
     }
 }
@@ -291,7 +359,7 @@ async fn migrate(pool: &Pool) -> StoreResult<()> {
         for (version, sql) in MIGRATIONS.iter().filter(|(v, _)| *v > current) {
             tx.batch_execute(sql)
                 .await
-                .map_err(|e| StoreError(format!("schema migration {version}: {e}")))?;
+                .map_err(|e| StoreError::from(e).context(format!("schema migration {version}")))?;
             tx.execute(
                 "INSERT INTO schema_migrations (version, applied_ms) VALUES ($1, $2)",
                 &[version, &crate::time::now_ms()],

@@ -1,8 +1,8 @@
 //! The embedded SQLite store: one file, one instance (the default of `coopsim serve`).
 
 use super::{
-    Claimed, ClusterCounts, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome, RowStored,
-    Started, StoreError, StoreResult, gave_up_message, record_columns, released_column,
+    Claimed, ClusterCounts, Fault, GAVE_UP, JobRecord, JobState, JobStore, NewJob, Outcome,
+    RowStored, Started, StoreError, StoreResult, gave_up_message, record_columns, released_column,
 };
 use coopsim_api::{JobError, JobKind, JobStatus, Progress};
 use rusqlite::{Connection, OptionalExtension, Transaction, params};
@@ -11,7 +11,22 @@ use std::sync::Mutex;
 
 impl From<rusqlite::Error> for StoreError {
     fn from(e: rusqlite::Error) -> Self {
-        StoreError(e.to_string())
+        use rusqlite::ErrorCode;
+        let fault = match e.sqlite_error_code() {
+            Some(ErrorCode::DiskFull) => Fault::Full,
+            Some(
+                ErrorCode::DatabaseBusy
+                | ErrorCode::DatabaseLocked
+                | ErrorCode::ReadOnly
+                | ErrorCode::CannotOpen
+                | ErrorCode::SystemIoFailure,
+            ) => Fault::Unavailable,
+            _ => Fault::Permanent,
+        };
+        StoreError {
+            message: e.to_string(),
+            fault,
+        }
     }
 }
 
@@ -159,7 +174,7 @@ fn migrate(c: &mut Connection) -> StoreResult<()> {
     )?;
     for (version, sql) in MIGRATIONS.iter().filter(|(v, _)| *v > current) {
         tx.execute_batch(sql)
-            .map_err(|e| StoreError(format!("schema migration {version}: {e}")))?;
+            .map_err(|e| StoreError::from(e).context(format!("schema migration {version}")))?;
         tx.execute(
             "INSERT INTO schema_migrations (version, applied_ms) VALUES (?1, ?2)",
             params![version, crate::time::now_ms()],
@@ -206,7 +221,7 @@ fn key(id: u64) -> i64 {
 }
 
 fn progress_json(p: &Progress) -> StoreResult<String> {
-    serde_json::to_string(p).map_err(|e| StoreError(format!("progress: {e}")))
+    serde_json::to_string(p).map_err(|e| StoreError::permanent(format!("progress: {e}")))
 }
 
 /// Drops what a job that ended no longer needs: its work items and run rows.
@@ -231,6 +246,24 @@ impl SqliteStore {
 
     fn w(&self) -> std::sync::MutexGuard<'_, Connection> {
         self.writer.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Caps the file at `pages` pages (`PRAGMA max_page_count` of the writer; SQLite
+    /// keeps at least the file's current size), or lifts the cap (None): a write that
+    /// needs more pages fails as on a full disk (`SQLITE_FULL`, "database or disk is
+    /// full"), which the service rides over ([`crate::store::Fault::Full`]). The cap's
+    /// value after the call.
+    pub fn limit_pages(&self, pages: Option<u64>) -> StoreResult<u64> {
+        /// SQLite's own default and largest cap.
+        const NO_LIMIT: u64 = 4_294_967_294;
+        let c = self.w();
+        // SQLite ignores a cap of 0 and raises one below the file's size to it.
+        let size: i64 = c.query_row("PRAGMA page_count", [], |r| r.get(0))?;
+        let n = i64::try_from(pages.unwrap_or(NO_LIMIT))
+            .unwrap_or(i64::MAX)
+            .max(size);
+        let set: i64 = c.query_row(&format!("PRAGMA max_page_count = {n}"), [], |r| r.get(0))?;
+        Ok(u64::try_from(set).unwrap_or(0))
     }
 
     /// Runs `f` on a reader connection of its own (an idle one from the pool, or a new
@@ -280,8 +313,8 @@ impl JobStore for SqliteStore {
                 stmt.execute(params![key(id), idx])?;
             }
         }
-        let rec =
-            Self::get_with(&tx, id)?.ok_or_else(|| StoreError("inserted job vanished".into()))?;
+        let rec = Self::get_with(&tx, id)?
+            .ok_or_else(|| StoreError::permanent("inserted job vanished"))?;
         tx.commit()?;
         Ok(rec)
     }

@@ -37,7 +37,7 @@ impl Flaky {
     }
     fn check(&self, write: bool) -> StoreResult<()> {
         if self.all.load(SeqCst) || (write && self.writes.load(SeqCst)) {
-            return Err(StoreError("disk I/O error (test)".into()));
+            return Err(StoreError::permanent("disk I/O error (test)"));
         }
         Ok(())
     }
@@ -80,14 +80,14 @@ impl JobStore for Flaky {
     fn unclaim(&self, item: &Claimed, owner: &str) -> StoreResult<()> {
         self.check(true)?;
         if self.unclaim.load(SeqCst) {
-            return Err(StoreError("database is locked (test)".into()));
+            return Err(StoreError::permanent("database is locked (test)"));
         }
         self.inner.unclaim(item, owner)
     }
     fn start(&self, item: &Claimed, now_ms: i64, max_attempts: u32) -> StoreResult<Started> {
         self.check(true)?;
         if self.start.load(SeqCst) {
-            return Err(StoreError("database is locked (test)".into()));
+            return Err(StoreError::permanent("database is locked (test)"));
         }
         self.inner.start(item, now_ms, max_attempts)
     }
@@ -106,7 +106,7 @@ impl JobStore for Flaky {
     fn finish(&self, id: u64, o: Outcome, p: &Progress, now_ms: i64) -> StoreResult<bool> {
         self.check(true)?;
         if matches!(o, Outcome::Succeeded { .. }) && self.results.load(SeqCst) {
-            return Err(StoreError("string or blob too big (test)".into()));
+            return Err(StoreError::permanent("string or blob too big (test)"));
         }
         self.inner.finish(id, o, p, now_ms)
     }

@@ -3,6 +3,7 @@
 
 #![allow(dead_code)]
 
+pub mod chaos;
 pub mod flaky;
 pub mod pg;
 pub mod proc;
