@@ -217,6 +217,9 @@ pub enum ControlError {
     Store(StoreError),
 }
 
+/// A store call that can be tried again ([`Manager::persist`]).
+type StoreCall<T> = Arc<dyn Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync>;
+
 pub struct Manager {
     pub store: Arc<dyn JobStore>,
     /// The store's async status reads, if it has them ([`JobStore::async_reader`]).
@@ -354,10 +357,7 @@ impl Manager {
 
     /// A store call on the blocking pool, once (the store is synchronous); its outcome
     /// recorded for `/healthz` ([`Manager::store_health`]).
-    async fn store_once<T: Send + 'static>(
-        &self,
-        f: Arc<dyn Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync>,
-    ) -> Result<T, StoreError> {
+    async fn store_once<T: Send + 'static>(&self, f: StoreCall<T>) -> Result<T, StoreError> {
         let store = self.store.clone();
         let out = tokio::task::spawn_blocking(move || f(&*store))
             .await
@@ -373,7 +373,7 @@ impl Manager {
         &self,
         f: impl Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync + 'static,
     ) -> Result<T, StoreError> {
-        let f: Arc<dyn Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync> = Arc::new(f);
+        let f: StoreCall<T> = Arc::new(f);
         let deadline = Instant::now() + retry::HANDLER_BUDGET;
         let mut backoff = retry::Backoff::new();
         loop {
@@ -399,7 +399,7 @@ impl Manager {
         what: &str,
         f: impl Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync + 'static,
     ) -> Result<T, StoreError> {
-        let f: Arc<dyn Fn(&dyn JobStore) -> Result<T, StoreError> + Send + Sync> = Arc::new(f);
+        let f: StoreCall<T> = Arc::new(f);
         let mut backoff = retry::Backoff::new();
         loop {
             match self.store_once(f.clone()).await {

@@ -213,7 +213,9 @@ impl Cluster {
             data = dir.join("data").display(),
             dir = dir.display(),
         );
-        Command::new("setsid")
+        // The watchdog outlives this process by design (setsid): never waited for.
+        #[allow(clippy::zombie_processes)]
+        let _watchdog = Command::new("setsid")
             .args(["sh", "-c", &stop])
             .stdin(std::process::Stdio::null())
             .stdout(std::process::Stdio::null())
