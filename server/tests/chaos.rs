@@ -133,7 +133,7 @@ async fn assert_nothing_stranded(http: &reqwest::Client, bases: &[&str]) {
 }
 
 /// The issue's reproduction: two instances with 1.5 s leases and one worker each, a
-/// sweep in flight, `pg_ctl restart -m fast`. Both instances failed the rows they could
+/// sweep in flight, the database restarted (fast shutdown, back after a second). Both instances failed the rows they could
 /// not store ("the row of run N could not be stored") and the sweep never ended; now
 /// they keep the rows and write them once the database is back.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -150,7 +150,12 @@ async fn a_database_restart_mid_sweep_loses_no_row() {
         assert!(t0.elapsed() < WAIT, "the sweep does not progress");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    db.pg_ctl(&["restart"]);
+    // A restart whose database is back after a second (as in the issue): a bare
+    // `pg_ctl restart` of this small database takes a few tenths of a second, between
+    // two row writes often enough that no write would fail.
+    db.pg_ctl(&["stop"]);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    db.pg_ctl(&["start"]);
     assert_nothing_stranded(&http, &bases).await;
     let job = wait_end(&http, &bases, id).await;
     assert_eq!(job["status"], "succeeded", "{job}");
