@@ -22,7 +22,7 @@ web/node_modules/.bin/wasm-opt -O3 --enable-simd web/pkg/sweep/coopsim_sim_bg.wa
 # The built-in URDF robots' license texts, linked from the page (not inside the module).
 mkdir -p web/pkg/licenses
 cp wasm-sim/src/model/robots/*.LICENSE web/pkg/licenses/
-# KaTeX for the Labs view (server/src/web.rs serves these files: katex.min.js,
+# KaTeX for the Labs view (served from web/pkg/katex with the page: katex.min.js,
 # katex.min.css and each font its style sheet names).
 mkdir -p web/pkg/katex/fonts
 cp web/node_modules/katex/dist/katex.min.js web/node_modules/katex/dist/katex.min.css web/pkg/katex/

@@ -27,7 +27,7 @@ CHROMEDRIVER=/usr/bin/chromedriver cargo test -p coopsim-sim --target wasm32-unk
 echo "== schema-driven API testing (schemathesis against the live server's /openapi.json)"
 bash scripts/schemathesis.sh target/debug/coopsim
 echo "== end-to-end page test (headless Chromium against coopsim serve)"
-COOPSIM_BIN=target/debug/coopsim node web/e2e.mjs
+COOPSIM_BIN=target/debug/coopsim node web/tests/e2e.mjs
 echo "== end-to-end test of the Labs view (lab 5 for a student id, answers, figures, progress, PDF handout, axe-core)"
-COOPSIM_BIN=target/debug/coopsim node web/e2e-labs.mjs
+COOPSIM_BIN=target/debug/coopsim node web/tests/e2e-labs.mjs
 echo "== all tests passed"

@@ -6,16 +6,19 @@
 // print stylesheet for the handout (labs.css) and the student's progress in localStorage,
 // exported as a `coopsim-lab-progress-v1` file (`coopsim_api::LabProgress`) for grading.
 //
-// The answers are computed in a Web Worker (worker.js, `lab_answers`) and never shown
-// unless the lab reveals them after its number of wrong tries (`lab_check` decides).
-// Hooks of app.js used here: window.coopsimLoadScenario(scenario, description), the
-// 'coopsim:ready' event (the module is initialised) and 'coopsim:result' events
-// ({text, source, scenarioText} of every result the simulator shows).
+// The answers are computed by the simulator's worker (js/sim.js, `lab_answers`) and never
+// shown unless the lab reveals them after its number of wrong tries (`lab_check` decides).
+// From the simulator view: js/events.js (it has started, and each result it shows) and
+// showScenario (a step's scenario into the form).
 //
 // Seeds are 64-bit: they stay decimal text here (a JS number cannot hold them exactly).
-import init, { labs_list, lab_json, lab_variant, lab_check, ResultView } from './pkg/coopsim_sim.js';
+import { labs_list, lab_json, lab_variant, lab_check, ResultView } from './pkg/coopsim_sim.js';
+import { $, download } from './js/dom.js';
+import { hook } from './js/hook.js';
+import { simulatorReady, onResult as onSimulatorResult } from './js/events.js';
+import { showScenario } from './js/form.js';
+import * as sim from './js/sim.js';
 
-const $ = (id) => document.getElementById(id);
 const PROGRESS_FORMAT = 'coopsim-lab-progress-v1';
 const STORE_CURRENT = 'coopsim-labs:current';
 const storeKey = (lab, seed) => `coopsim-labs:progress:${lab}:${seed}`;
@@ -31,17 +34,19 @@ const PLOTS = [
   { kind: 'lyapunov', title: 'Lyapunov function', heightCm: 9 },
 ];
 
-let LABS = [];        // labs_list()
-let lab = null;       // the open lab (coopsim-lab-v1, parsed)
-let variant = null;   // its variant (LabVariant, seed as text)
-let who = '';         // "student alice (seed 123…)" or "seed 7"
-let progress = null;  // the stored progress of this lab and variant
-let answersText = null; // lab_answers() output of the variant, once computed
-let answersError = null;
-let answersFraction = 0;
-let worker = null;
-let job = 0;
-let last = null;      // the last result shown by the simulator: {text, scenarioText, source, step}
+// The Labs view's state, in one object.
+const labs = {
+  list: [], // labs_list()
+  lab: null, // the open lab (coopsim-lab-v1, parsed)
+  variant: null, // its variant (LabVariant, seed as text)
+  who: '', // "student alice (seed 123…)" or "seed 7"
+  progress: null, // the stored progress of this lab and variant
+  answersText: null, // lab_answers() output of the variant, once computed
+  answersError: null,
+  answersFraction: 0,
+  answersJob: null, // the simulator's job computing them
+  last: null, // the last result shown by the simulator: {text, scenarioText, source, step}
+};
 
 // ---------- errors: shown to the user, never swallowed ----------
 function showError(e) {
@@ -98,14 +103,6 @@ function plain(text) {
     .replace(/\\[a-zA-Z]+/g, '').replace(/[{}]/g, '');
 }
 
-function download(name, type, data) {
-  const a = document.createElement('a');
-  a.href = URL.createObjectURL(data instanceof Blob ? data : new Blob([data], { type }));
-  a.download = name;
-  a.click();
-  setTimeout(() => URL.revokeObjectURL(a.href), 1000);
-}
-
 // Deep equality of two JSON values (a result's scenario against a step's).
 function same(a, b) {
   if (a === b) return true;
@@ -117,90 +114,79 @@ function same(a, b) {
 
 // ---------- progress (localStorage) ----------
 function loadProgress() {
-  const key = storeKey(lab.id, variant.seed);
+  const key = storeKey(labs.lab.id, labs.variant.seed);
   let p = null;
   try {
     p = JSON.parse(localStorage.getItem(key) || 'null');
   } catch (e) {
     showError(`The saved progress of this lab could not be read (${e.message}); starting afresh.`);
   }
-  const fresh = { format: PROGRESS_FORMAT, lab: lab.id, student: variant.student || '', seed: variant.seed, answers: {}, tries: {}, wrong: {}, steps_done: [] };
-  if (!p || p.format !== PROGRESS_FORMAT || p.lab !== lab.id || p.seed !== variant.seed) return fresh;
-  return { ...fresh, ...p, student: variant.student || '' };
+  const fresh = { format: PROGRESS_FORMAT, lab: labs.lab.id, student: labs.variant.student || '', seed: labs.variant.seed, answers: {}, tries: {}, wrong: {}, steps_done: [] };
+  if (!p || p.format !== PROGRESS_FORMAT || p.lab !== labs.lab.id || p.seed !== labs.variant.seed) return fresh;
+  return { ...fresh, ...p, student: labs.variant.student || '' };
 }
 function saveProgress() {
-  progress.saved_at = new Date().toISOString();
-  localStorage.setItem(storeKey(lab.id, variant.seed), JSON.stringify(progress));
+  labs.progress.saved_at = new Date().toISOString();
+  localStorage.setItem(storeKey(labs.lab.id, labs.variant.seed), JSON.stringify(labs.progress));
 }
 
 // The file to hand in: exactly the fields of coopsim_api::LabProgress, the seed written
 // as its decimal digits (a 64-bit integer).
 function progressFile() {
-  if (!/^\d{1,20}$/.test(progress.seed)) throw new Error(`the seed ${progress.seed} is not a whole number`);
+  if (!/^\d{1,20}$/.test(labs.progress.seed)) throw new Error(`the seed ${labs.progress.seed} is not a whole number`);
   const body = {
-    answers: progress.answers,
-    tries: progress.tries,
-    steps_done: [...progress.steps_done].sort((a, b) => a - b),
+    answers: labs.progress.answers,
+    tries: labs.progress.tries,
+    steps_done: [...labs.progress.steps_done].sort((a, b) => a - b),
     saved_at: new Date().toISOString(),
   };
   const rest = JSON.stringify(body, null, 2).slice(1); // without its opening brace
-  return `{\n  "format": ${JSON.stringify(PROGRESS_FORMAT)},\n  "lab": ${JSON.stringify(lab.id)},\n  "student": ${JSON.stringify(progress.student)},\n  "seed": ${progress.seed},${rest}\n`;
+  return `{\n  "format": ${JSON.stringify(PROGRESS_FORMAT)},\n  "lab": ${JSON.stringify(labs.lab.id)},\n  "student": ${JSON.stringify(labs.progress.student)},\n  "seed": ${labs.progress.seed},${rest}\n`;
 }
 
-// ---------- the answers, computed in the worker ----------
+// ---------- the answers, computed by the simulator (js/sim.js) ----------
 function computeAnswers() {
-  if (worker) worker.terminate();
-  answersText = null;
-  answersError = null;
-  answersFraction = 0;
-  job += 1;
-  const id = job;
-  worker = new Worker('worker.js', { type: 'module' });
-  worker.onmessage = (e) => {
-    const m = e.data;
-    if (m.id !== id) return;
-    if (m.progress) {
-      answersFraction = m.progress[0];
-      showAnswersStatus(m.progress[1]);
-    } else if (m.answers) {
-      answersText = m.answers;
-      worker.terminate();
-      worker = null;
-      showAnswersStatus();
-    } else if (m.error) {
-      answersError = m.error;
-      worker.terminate();
-      worker = null;
-      showAnswersStatus();
-    }
-  };
-  worker.onerror = (e) => {
-    answersError = `the worker failed: ${e.message}`;
-    worker = null;
+  if (labs.answersJob) sim.cancel(labs.answersJob);
+  labs.answersText = null;
+  labs.answersError = null;
+  labs.answersFraction = 0;
+  const job = sim.start({ labAnswers: { lab: labs.lab.id, seed: labs.variant.seed } }, (fraction, step) => {
+    labs.answersFraction = fraction;
+    showAnswersStatus(step);
+  });
+  labs.answersJob = job;
+  job.done.then((m) => {
+    if (labs.answersJob !== job) return;
+    labs.answersJob = null;
+    labs.answersText = m.answers;
     showAnswersStatus();
-  };
-  worker.postMessage({ id, labAnswers: { lab: lab.id, seed: variant.seed } });
+  }, (e) => {
+    if (labs.answersJob !== job) return;
+    labs.answersJob = null;
+    labs.answersError = e.workerFailed ? `the worker failed: ${e.message}` : e.message;
+    showAnswersStatus();
+  });
   showAnswersStatus();
 }
 
 function showAnswersStatus(step) {
   const bar = $('labs-answers-progress');
   const text = $('labs-answers-status');
-  if (answersError) {
+  if (labs.answersError) {
     bar.hidden = true;
-    text.textContent = `The answers of your variant could not be computed: ${answersError}`;
+    text.textContent = `The answers of your variant could not be computed: ${labs.answersError}`;
     text.classList.add('labs-bad');
-  } else if (answersText) {
+  } else if (labs.answersText) {
     bar.value = 1;
     bar.hidden = true;
     text.textContent = 'The answers of your variant are computed: "Check" compares yours with them.';
     text.classList.remove('labs-bad');
   } else {
     bar.hidden = false;
-    bar.value = answersFraction;
-    text.textContent = `Computing the answers of your variant (in the background): ${Math.round(100 * answersFraction)} %${step ? `, running step ${step}` : ''}…`;
+    bar.value = labs.answersFraction;
+    text.textContent = `Computing the answers of your variant (in the background): ${Math.round(100 * labs.answersFraction)} %${step ? `, running step ${step}` : ''}…`;
   }
-  document.querySelectorAll('.labs-check').forEach((b) => { b.disabled = !answersText; });
+  document.querySelectorAll('.labs-check').forEach((b) => { b.disabled = !labs.answersText; });
 }
 
 // ---------- opening a lab ----------
@@ -214,19 +200,19 @@ function openLab(id, student, seed) {
   // Both first: a refused seed leaves the open lab as it was.
   const nextLab = JSON.parse(lab_json(id));
   const nextVariant = JSON.parse(lab_variant(id, student, seed));
-  lab = nextLab;
-  variant = nextVariant;
-  who = describeWho(variant);
-  progress = loadProgress();
+  labs.lab = nextLab;
+  labs.variant = nextVariant;
+  labs.who = describeWho(labs.variant);
+  labs.progress = loadProgress();
   localStorage.setItem(STORE_CURRENT, JSON.stringify({ lab: id, student, seed }));
-  last = null;
+  labs.last = null;
   renderHandout();
   computeAnswers();
-  $('labs-status').textContent = `${plain(lab.title)}: the variant of ${who}.`;
+  $('labs-status').textContent = `${plain(labs.lab.title)}: the variant of ${labs.who}.`;
 }
 
 function fixed(value, i) {
-  const d = lab.variant[i] ? lab.variant[i].decimals : 6;
+  const d = labs.lab.variant[i] ? labs.lab.variant[i].decimals : 6;
   return Number(value).toFixed(Math.min(9, d));
 }
 
@@ -234,35 +220,35 @@ function renderHandout() {
   const h = $('labs-handout');
   h.replaceChildren();
   h.hidden = false;
-  h.append(tex('h3', lab.title, { id: 'labs-title' }));
-  h.append(el('p', { class: 'labs-meta', text: `${lab.minutes[0]}-${lab.minutes[1]} minutes · the paper's equations ${lab.equations.map((e) => `(${e})`).join(', ')} · Caccavale, Chiacchio & Chiaverini, Automatica 36 (2000)` }));
+  h.append(tex('h3', labs.lab.title, { id: 'labs-title' }));
+  h.append(el('p', { class: 'labs-meta', text: `${labs.lab.minutes[0]}-${labs.lab.minutes[1]} minutes · the paper's equations ${labs.lab.equations.map((e) => `(${e})`).join(', ')} · Caccavale, Chiacchio & Chiaverini, Automatica 36 (2000)` }));
   h.append(el('p', { class: 'labs-print-only labs-name-line', text: 'Name: ______________________________   Date: ______________' }));
 
   // The variant's parameters.
   const table = el('table', { class: 'labs-variant', id: 'labs-variant' },
-    el('caption', { text: `Your variant: ${who}` }),
+    el('caption', { text: `Your variant: ${labs.who}` }),
     el('tr', {}, el('th', { scope: 'col', text: 'parameter' }), el('th', { scope: 'col', text: 'value' }), el('th', { scope: 'col', text: 'unit' })));
-  variant.values.forEach((v, i) => {
+  labs.variant.values.forEach((v, i) => {
     table.append(el('tr', {}, el('td', { text: v.name }), el('td', { class: 'labs-num', text: fixed(v.value, i) }), el('td', { text: v.unit })));
   });
-  const base = variant.steps[0];
-  if (!variant.values.some((v) => v.path === '/object/mass') && base && base.object) {
+  const base = labs.variant.steps[0];
+  if (!labs.variant.values.some((v) => v.path === '/object/mass') && base && base.object) {
     table.append(el('tr', {}, el('td', { text: 'object mass (the same for every student)' }), el('td', { class: 'labs-num', text: String(base.object.mass) }), el('td', { text: 'kg' })));
   }
   h.append(table);
 
   h.append(el('h4', { text: 'Learning goals' }));
-  h.append(el('ul', {}, ...lab.goals.map((g) => tex('li', g))));
+  h.append(el('ul', {}, ...labs.lab.goals.map((g) => tex('li', g))));
   h.append(el('h4', { text: 'Theory' }));
-  h.append(tex('p', lab.theory, { class: 'labs-theory' }));
+  h.append(tex('p', labs.lab.theory, { class: 'labs-theory' }));
 
   // Steps.
   h.append(el('h4', { text: 'Steps' }));
   const steps = el('ol', { class: 'labs-steps' });
-  lab.steps.forEach((s, k) => {
+  labs.lab.steps.forEach((s, k) => {
     const n = k + 1;
     const edits = Object.entries(s.edits || {});
-    const done = el('span', { class: 'labs-done', id: `labs-step-done-${n}`, text: progress.steps_done.includes(n) ? 'run ✓' : '' });
+    const done = el('span', { class: 'labs-done', id: `labs-step-done-${n}`, text: labs.progress.steps_done.includes(n) ? 'run ✓' : '' });
     const apply = el('button', { type: 'button', class: 'labs-apply labs-screen-only', id: `labs-apply-${n}`, 'aria-describedby': `labs-step-title-${n}`, text: `Apply step ${n}` });
     on(apply, 'click', () => applyStep(n));
     steps.append(el('li', { class: 'labs-step' },
@@ -277,7 +263,7 @@ function renderHandout() {
   // Questions.
   h.append(el('h4', { text: 'Questions' }));
   const qs = el('ol', { class: 'labs-questions' });
-  for (const q of lab.questions) qs.append(renderQuestion(q));
+  for (const q of labs.lab.questions) qs.append(renderQuestion(q));
   h.append(qs);
   h.append(el('p', { class: 'labs-answers-line labs-screen-only' },
     el('progress', { id: 'labs-answers-progress', max: 1, value: 0, 'aria-label': 'computing the answers of your variant' }),
@@ -285,7 +271,7 @@ function renderHandout() {
 
   // The figure to hand in, and the export of every plot of the last run.
   h.append(el('h4', { text: 'Figure to hand in' }));
-  const fig = lab.figure;
+  const fig = labs.lab.figure;
   h.append(el('p', {}, `Step ${fig.step}, plot “${PLOTS.find((p) => p.kind === fig.plot)?.title || fig.plot}”: `, tex('span', fig.caption), '.'));
   h.append(el('div', { class: 'labs-figures labs-screen-only', id: 'labs-figures' }));
   renderFigures();
@@ -295,7 +281,7 @@ function renderHandout() {
   const exportBtn = el('button', { type: 'button', id: 'labs-export', text: 'Export my progress (JSON)' });
   on(exportBtn, 'click', () => {
     saveProgress();
-    download(`${lab.id}-${fileWho()}-progress.json`, 'application/json', progressFile());
+    download(`${labs.lab.id}-${fileWho()}-progress.json`, 'application/json', progressFile());
     $('labs-status').textContent = 'Progress exported: hand the file in with your figure.';
   });
   const printBtn = el('button', { type: 'button', id: 'labs-print', text: 'Print the handout' });
@@ -306,7 +292,7 @@ function renderHandout() {
 }
 
 function fileWho() {
-  return (variant.student ? variant.student.replace(/[^A-Za-z0-9._-]+/g, '_') : `seed-${variant.seed}`) || `seed-${variant.seed}`;
+  return (labs.variant.student ? labs.variant.student.replace(/[^A-Za-z0-9._-]+/g, '_') : `seed-${labs.variant.seed}`) || `seed-${labs.variant.seed}`;
 }
 
 function renderQuestion(q) {
@@ -324,9 +310,9 @@ function renderQuestion(q) {
   } else {
     field = el('input', { id: fieldId, class: 'labs-field', type: 'text', inputmode: 'decimal', autocomplete: 'off', spellcheck: 'false', 'aria-describedby': verdictId });
   }
-  field.value = progress.answers[q.id] || '';
-  on(field, 'change', () => { progress.answers[q.id] = field.value.trim(); saveProgress(); });
-  const check = el('button', { type: 'button', class: 'labs-check', id: `labs-check-${q.id}`, text: 'Check', disabled: !answersText });
+  field.value = labs.progress.answers[q.id] || '';
+  on(field, 'change', () => { labs.progress.answers[q.id] = field.value.trim(); saveProgress(); });
+  const check = el('button', { type: 'button', class: 'labs-check', id: `labs-check-${q.id}`, text: 'Check', disabled: !labs.answersText });
   check.setAttribute('aria-label', `Check the answer to question ${q.id}`);
   on(check, 'click', () => checkAnswer(q, field));
   field.addEventListener('keydown', (e) => { if (e.key === 'Enter' && !check.disabled) { e.preventDefault(); check.click(); } });
@@ -348,16 +334,16 @@ function describeTolerance(t, unit) {
 
 function checkAnswer(q, field) {
   const out = $(`labs-verdict-${q.id}`);
-  if (!answersText) {
-    out.textContent = answersError ? `Cannot check: ${answersError}` : `The answers are still being computed (${Math.round(100 * answersFraction)} %).`;
+  if (!labs.answersText) {
+    out.textContent = labs.answersError ? `Cannot check: ${labs.answersError}` : `The answers are still being computed (${Math.round(100 * labs.answersFraction)} %).`;
     return;
   }
   const given = field.value.trim();
-  progress.answers[q.id] = given;
-  const wrongBefore = progress.wrong[q.id] || 0;
-  const r = JSON.parse(lab_check(lab.id, q.id, answersText, given, wrongBefore));
-  if (r.verdict !== 'unreadable') progress.tries[q.id] = (progress.tries[q.id] || 0) + 1;
-  progress.wrong[q.id] = r.wrong_tries;
+  labs.progress.answers[q.id] = given;
+  const wrongBefore = labs.progress.wrong[q.id] || 0;
+  const r = JSON.parse(lab_check(labs.lab.id, q.id, labs.answersText, given, wrongBefore));
+  if (r.verdict !== 'unreadable') labs.progress.tries[q.id] = (labs.progress.tries[q.id] || 0) + 1;
+  labs.progress.wrong[q.id] = r.wrong_tries;
   saveProgress();
   out.classList.remove('labs-right', 'labs-wrong');
   let text;
@@ -388,25 +374,24 @@ function checkAnswer(q, field) {
 
 // ---------- steps and the simulator ----------
 function applyStep(n) {
-  const s = variant.steps[n - 1];
+  const s = labs.variant.steps[n - 1];
   if (!s) throw new Error(`the lab has no step ${n}`);
-  if (typeof window.coopsimLoadScenario !== 'function') throw new Error('the simulator is not ready');
-  const step = lab.steps[n - 1];
-  window.coopsimLoadScenario(s, `${plain(lab.title)}, step ${n}: ${plain(step.title)} (${who}). ${plain(step.text)}`);
+  const step = labs.lab.steps[n - 1];
+  showScenario(s, `${plain(labs.lab.title)}, step ${n}: ${plain(step.title)} (${labs.who}). ${plain(step.text)}`);
   $('labs-status').textContent = `Step ${n}'s scenario is in the simulator: press “Run in browser”.`;
 }
 
 function onResult(detail) {
-  if (!lab || !variant) return;
+  if (!labs.lab || !labs.variant) return;
   let scenario = null;
   try { scenario = JSON.parse(detail.scenarioText); } catch (e) { scenario = null; }
-  const k = scenario ? variant.steps.findIndex((s) => same(s, scenario)) : -1;
-  last = { ...detail, scenario, step: k >= 0 ? k + 1 : null };
-  if (last.step && !progress.steps_done.includes(last.step)) {
-    progress.steps_done.push(last.step);
-    progress.steps_done.sort((a, b) => a - b);
+  const k = scenario ? labs.variant.steps.findIndex((s) => same(s, scenario)) : -1;
+  labs.last = { ...detail, scenario, step: k >= 0 ? k + 1 : null };
+  if (labs.last.step && !labs.progress.steps_done.includes(labs.last.step)) {
+    labs.progress.steps_done.push(labs.last.step);
+    labs.progress.steps_done.sort((a, b) => a - b);
     saveProgress();
-    const mark = $(`labs-step-done-${last.step}`);
+    const mark = $(`labs-step-done-${labs.last.step}`);
     if (mark) mark.textContent = 'run ✓';
   }
   renderFigures();
@@ -414,17 +399,17 @@ function onResult(detail) {
 
 // ---------- figures ----------
 function caption(plot) {
-  const isHandIn = last.step === lab.figure.step && plot.kind === lab.figure.plot;
-  const scenarioName = last.scenario && last.scenario.name ? last.scenario.name : 'scenario';
-  const what = last.step
-    ? `step ${last.step} (“${plain(lab.steps[last.step - 1].title)}”) of the lab, scenario ${scenarioName}`
+  const isHandIn = labs.last.step === labs.lab.figure.step && plot.kind === labs.lab.figure.plot;
+  const scenarioName = labs.last.scenario && labs.last.scenario.name ? labs.last.scenario.name : 'scenario';
+  const what = labs.last.step
+    ? `step ${labs.last.step} (“${plain(labs.lab.steps[labs.last.step - 1].title)}”) of the lab, scenario ${scenarioName}`
     : `scenario ${scenarioName}, edited in the page (not one of the lab's steps)`;
-  return `${plain(lab.title)}. ${plot.title}${isHandIn ? `: ${plain(lab.figure.caption)}` : ''}.\n`
-    + `Variant: ${who}. Run: ${what}; its JSON: ${figureBase()}-scenario.json.`;
+  return `${plain(labs.lab.title)}. ${plot.title}${isHandIn ? `: ${plain(labs.lab.figure.caption)}` : ''}.\n`
+    + `Variant: ${labs.who}. Run: ${what}; its JSON: ${figureBase()}-scenario.json.`;
 }
 
 function figureBase() {
-  return `${lab.id}-${fileWho()}${last && last.step ? `-step${last.step}` : '-edited'}`;
+  return `${labs.lab.id}-${fileWho()}${labs.last && labs.last.step ? `-step${labs.last.step}` : '-edited'}`;
 }
 
 const pxAt = (cm, dpi) => Math.round((cm / 2.54) * dpi);
@@ -433,11 +418,11 @@ function renderFigures() {
   const box = $('labs-figures');
   if (!box) return;
   box.replaceChildren();
-  if (!last) {
+  if (!labs.last) {
     box.append(el('p', { class: 'labs-note', text: 'Apply a step and run it: its figures can then be exported here (SVG, and PNG at 300 dpi for a 16 cm wide figure).' }));
     return;
   }
-  box.append(el('p', { class: 'labs-note', id: 'labs-figures-of', text: `Figures of the last run: ${last.step ? `step ${last.step} of your variant` : 'an edited scenario (not a step of the lab)'}, ${last.source === 'local' ? 'run in the browser' : 'run on the server'}.` }));
+  box.append(el('p', { class: 'labs-note', id: 'labs-figures-of', text: `Figures of the last run: ${labs.last.step ? `step ${labs.last.step} of your variant` : 'an edited scenario (not a step of the lab)'}, ${labs.last.source === 'local' ? 'run in the browser' : 'run on the server'}.` }));
   const list = el('ul', { class: 'labs-figure-list' });
   for (const plot of PLOTS) {
     const svg = el('button', { type: 'button', id: `labs-svg-${plot.kind}`, text: 'SVG' });
@@ -446,18 +431,18 @@ function renderFigures() {
     png.setAttribute('aria-label', `${plot.title}: PNG ${PNG_DPI} dpi`);
     on(svg, 'click', () => exportSvg(plot));
     on(png, 'click', () => exportPng(plot));
-    const handIn = last.step === lab.figure.step && plot.kind === lab.figure.plot;
+    const handIn = labs.last.step === labs.lab.figure.step && plot.kind === labs.lab.figure.plot;
     list.append(el('li', {}, el('span', { text: `${plot.title}${handIn ? ' (the figure to hand in)' : ''}` }), ' ', svg, ' ', png));
   }
   box.append(list);
   const json = el('button', { type: 'button', id: 'labs-scenario-json', text: 'Scenario JSON' });
   json.setAttribute('aria-label', 'Scenario JSON of the last run');
-  on(json, 'click', () => download(`${figureBase()}-scenario.json`, 'application/json', `${JSON.stringify(last.scenario, null, 2)}\n`));
+  on(json, 'click', () => download(`${figureBase()}-scenario.json`, 'application/json', `${JSON.stringify(labs.last.scenario, null, 2)}\n`));
   box.append(el('p', {}, json));
 }
 
 function withView(fn) {
-  const view = new ResultView(last.text);
+  const view = new ResultView(labs.last.text);
   try { return fn(view); } finally { view.free(); }
 }
 
@@ -526,7 +511,7 @@ function setOpen(open) {
 
 function buildView() {
   const view = $('labs-view');
-  const pick = el('select', { id: 'labs-pick' }, ...LABS.map((l) => el('option', { value: l.id, text: `${plain(l.title)} (${l.minutes[0]}-${l.minutes[1]} min)` })));
+  const pick = el('select', { id: 'labs-pick' }, ...labs.list.map((l) => el('option', { value: l.id, text: `${plain(l.title)} (${l.minutes[0]}-${l.minutes[1]} min)` })));
   const student = el('input', { id: 'labs-student', type: 'text', autocomplete: 'off', spellcheck: 'false', 'aria-describedby': 'labs-id-note' });
   const seed = el('input', { id: 'labs-seed', type: 'text', inputmode: 'numeric', autocomplete: 'off', placeholder: '0 = the reference variant', 'aria-describedby': 'labs-id-note' });
   const form = el('form', { id: 'labs-form', class: 'labs-screen-only' },
@@ -551,7 +536,7 @@ function buildView() {
   } catch (e) {
     showError(`The lab opened last could not be read from this browser's storage (${e.message}).`);
   }
-  if (current && LABS.some((l) => l.id === current.lab)) {
+  if (current && labs.list.some((l) => l.id === current.lab)) {
     pick.value = current.lab;
     student.value = current.student || '';
     seed.value = current.seed && current.seed !== '0' ? current.seed : '';
@@ -562,16 +547,15 @@ function buildView() {
 }
 
 async function main() {
-  // app.js initialises the module; waiting for it keeps one instance of it.
-  if (!window.coopsimReady) await new Promise((resolve) => window.addEventListener('coopsim:ready', resolve, { once: true }));
-  await init();
-  LABS = JSON.parse(labs_list());
+  // The simulator view initialises the wasm module (one instance of it) and the form.
+  await simulatorReady;
+  labs.list = JSON.parse(labs_list());
   buildView();
   on($('labs-toggle'), 'click', () => setOpen($('labs-view').hidden));
-  window.addEventListener('coopsim:result', (e) => { try { onResult(e.detail); } catch (err) { showError(err); } });
+  onSimulatorResult((detail) => { try { onResult(detail); } catch (err) { showError(err); } });
   setOpen(localStorage.getItem(`${STORE_CURRENT}:open`) === '1');
   $('labs-toggle').disabled = false;
-  window.coopsimLabsReady = true;
+  hook.labsReady = true;
 }
 
 main().catch((e) => {

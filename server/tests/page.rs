@@ -1,10 +1,11 @@
-//! The browser page's file list ([`coopsim_server::web::page_files`]) against what the
-//! page actually loads: every local file `web/index.html`, its scripts (`app.js`,
-//! `labs.js`, `worker.js`, the wasm glue) and its style sheets (KaTeX's fonts) reference
-//! is on the list, and every file on the list is referenced (hardening item 8: only the
-//! page is served).
+//! The browser page's files against what the server serves from its folder
+//! ([`coopsim_server::web::is_page_file`]): every local file `web/index.html`, its scripts
+//! (`app.js`, `labs.js`, the modules under `js/`, `worker.js`, the wasm glue) and its
+//! style sheets (KaTeX's fonts) reference is served, and every file of `web/` the server
+//! would serve is one the page loads (hardening item 8: only the page is served; the
+//! tests, benchmarks, build tools and npm packages beside it are not).
 
-use coopsim_server::web::page_files;
+use coopsim_server::web::{NOT_SERVED_DIRS, is_page_file};
 use std::collections::BTreeSet;
 use std::path::Path;
 
@@ -73,27 +74,66 @@ fn references(file: &str, text: &str) -> Vec<String> {
     found
         .into_iter()
         .filter_map(|r| local_file(&r))
-        .map(|r| format!("{dir}{r}"))
+        .map(|r| normalize(&format!("{dir}{r}")))
         .collect()
+}
+
+/// `a/b/../c` as `a/c` (a module's `../` reference, relative to its folder).
+fn normalize(path: &str) -> String {
+    let mut out: Vec<&str> = Vec::new();
+    for segment in path.split('/') {
+        match segment {
+            "." => {}
+            ".." => {
+                assert!(out.pop().is_some(), "{path} leaves the web folder");
+            }
+            s => out.push(s),
+        }
+    }
+    out.join("/")
+}
+
+/// Every file below `dir` (as paths relative to `web`) that the server would serve:
+/// hidden entries and the folders it never serves are not entered.
+fn served_files(web: &Path, dir: &Path, out: &mut BTreeSet<String>) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if name.starts_with('.') || NOT_SERVED_DIRS.contains(&name.as_str()) {
+            continue;
+        }
+        if path.is_dir() {
+            served_files(web, &path, out);
+        } else {
+            let rel = path
+                .strip_prefix(web)
+                .unwrap()
+                .to_string_lossy()
+                .replace('\\', "/");
+            if is_page_file(&rel) {
+                out.insert(rel);
+            }
+        }
+    }
 }
 
 #[test]
 fn the_page_loads_exactly_the_served_files() {
     let web = Path::new(env!("CARGO_MANIFEST_DIR")).join("../web");
-    let listed: BTreeSet<String> = page_files().into_iter().collect();
+    let built = web.join("pkg/coopsim_sim.js").exists();
+    let mut served = BTreeSet::new();
+    served_files(&web, &web, &mut served);
     let mut loaded = BTreeSet::from(["index.html".to_string()]);
     // Linked from the page through the module's robots() list (a computed URL), and
     // copied into pkg/licenses by scripts/build-web.sh.
-    for robot in ["panda", "ur5"] {
-        let file = format!("pkg/licenses/{robot}.LICENSE");
-        let script = std::fs::read_to_string(web.join("../scripts/build-web.sh")).unwrap();
-        assert!(
-            script.contains("web/pkg/licenses/"),
-            "build-web.sh no longer copies the licenses"
-        );
-        loaded.insert(file);
-    }
     let script = std::fs::read_to_string(web.join("../scripts/build-web.sh")).unwrap();
+    assert!(
+        script.contains("web/pkg/licenses/"),
+        "build-web.sh no longer copies the licenses"
+    );
+    for robot in ["panda", "ur5"] {
+        loaded.insert(format!("pkg/licenses/{robot}.LICENSE"));
+    }
     assert!(
         script.contains("web/node_modules/katex/dist/katex.min.css web/pkg/katex/")
             && script.contains("web/node_modules/katex/dist/fonts/KaTeX_* web/pkg/katex/fonts/"),
@@ -101,20 +141,13 @@ fn the_page_loads_exactly_the_served_files() {
     );
     let mut todo = vec!["index.html".to_string()];
     while let Some(file) = todo.pop() {
-        let path = web.join(&file);
-        // KaTeX's style sheet is copied verbatim from the npm package by build-web.sh.
-        let source = web.join("node_modules/katex/dist/katex.min.css");
-        let text = std::fs::read_to_string(&path).or_else(|e| {
-            if file == "pkg/katex/katex.min.css" {
-                std::fs::read_to_string(&source)
-            } else {
-                Err(e)
-            }
-        });
-        let Ok(text) = text else {
-            // The wasm build (pkg/) is made by scripts/build-web.sh; without it only
-            // the glue's own reference (checked by name below) is unknown.
-            assert!(file.starts_with("pkg/"), "{file} is referenced but missing");
+        let Ok(text) = std::fs::read_to_string(web.join(&file)) else {
+            // The wasm build (pkg/) is made by scripts/build-web.sh: without it, what its
+            // files load cannot be told (checked below only when it is there).
+            assert!(
+                file.starts_with("pkg/") && !built,
+                "{file} is referenced but missing"
+            );
             continue;
         };
         if file.ends_with(".wasm") || file.ends_with(".svg") {
@@ -126,27 +159,28 @@ fn the_page_loads_exactly_the_served_files() {
             }
         }
     }
-    for module in ["pkg", "pkg/sweep"] {
-        if !web.join(format!("{module}/coopsim_sim.js")).exists() {
-            loaded.insert(format!("{module}/coopsim_sim_bg.wasm"));
-        }
-    }
-    // Neither the built page nor web/node_modules: the fonts cannot be told (their
-    // copy is checked by name above).
-    if !web.join("pkg/katex/katex.min.css").exists()
-        && !web.join("node_modules/katex/dist/katex.min.css").exists()
-    {
-        loaded.extend(
-            listed
-                .iter()
-                .filter(|f| f.starts_with("pkg/katex/fonts/"))
-                .cloned(),
-        );
-    }
-    let unlisted: Vec<_> = loaded.difference(&listed).collect();
-    let unused: Vec<_> = listed.difference(&loaded).collect();
+    let refused: Vec<_> = loaded.iter().filter(|f| !is_page_file(f)).collect();
     assert!(
-        unlisted.is_empty() && unused.is_empty(),
-        "the page loads {unlisted:?}, not in web::page_files(); listed but not loaded: {unused:?}"
+        refused.is_empty(),
+        "the page loads {refused:?}, which the server does not serve (web::is_page_file)"
+    );
+    // Without the wasm build, pkg/ is neither served nor fully known: only the page's
+    // own files are compared.
+    let compared = |set: &BTreeSet<String>| -> BTreeSet<String> {
+        set.iter()
+            .filter(|f| built || !f.starts_with("pkg/"))
+            .cloned()
+            .collect()
+    };
+    let (loaded, served) = (compared(&loaded), compared(&served));
+    let missing: Vec<_> = loaded.difference(&served).collect();
+    let unused: Vec<_> = served.difference(&loaded).collect();
+    assert!(
+        missing.is_empty() && unused.is_empty(),
+        "the page loads {missing:?}, missing from web/; served but not loaded: {unused:?}"
+    );
+    assert!(
+        loaded.contains("js/sim.js") && loaded.contains("worker.js"),
+        "the crawl did not reach the page's modules: {loaded:?}"
     );
 }

@@ -1,8 +1,8 @@
 // Times the wasm simulation in V8 (Node, the engine of Chromium) against the native
 // binary on the same scenario, for any preset (two PUMAs, a Panda pair, a Panda and a
-// UR5, ...): node web/bench-wasm.mjs [PRESET] [DURATION]
+// UR5, ...): node web/bench/bench-wasm.mjs [PRESET] [DURATION]
 // Prints the arms, the median of 11 interleaved runs of each and the ratio wasm/native.
-import init, { presets, run } from './pkg/coopsim_sim.js';
+import init, { presets, run } from '../pkg/coopsim_sim.js';
 import { readFileSync, writeFileSync, mkdtempSync } from 'node:fs';
 import { execFileSync } from 'node:child_process';
 import { join, dirname } from 'node:path';
@@ -10,7 +10,7 @@ import { tmpdir } from 'node:os';
 import { fileURLToPath } from 'node:url';
 
 const here = dirname(fileURLToPath(import.meta.url));
-await init({ module_or_path: readFileSync(join(here, 'pkg/coopsim_sim_bg.wasm')) });
+await init({ module_or_path: readFileSync(join(here, '../pkg/coopsim_sim_bg.wasm')) });
 const name = process.argv[2] || 'inconsistent_pd';
 const duration = Number(process.argv[3] || 5);
 const all = JSON.parse(presets());
@@ -24,7 +24,7 @@ s.sim.duration = duration;
 const text = JSON.stringify(s);
 const file = join(mkdtempSync(join(tmpdir(), 'coopsim-bench-')), 's.json');
 writeFileSync(file, text);
-const bin = process.env.COOPSIM_BIN || join(here, '../target/release/coopsim');
+const bin = process.env.COOPSIM_BIN || join(here, '../../target/release/coopsim');
 // Interleaved, so that the machine's drifts hit both alike.
 const times = [];
 const native = [];

@@ -14,7 +14,7 @@
 // target/e2e/lab.png (the handout beside the simulator), lab-questions.png, lab-print.png
 // (print media), lab-handout.pdf, lab-figure.svg/.png and lab-progress.json.
 //
-//   COOPSIM_BIN=target/debug/coopsim node web/e2e-labs.mjs
+//   COOPSIM_BIN=target/debug/coopsim node web/tests/e2e-labs.mjs
 import { startServer, launchBrowser, openPage } from './harness.mjs';
 import { execFileSync } from 'node:child_process';
 import { writeFileSync, mkdirSync, readFileSync } from 'node:fs';
@@ -23,7 +23,7 @@ import { createRequire } from 'node:module';
 import { join, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 
-const root = join(dirname(fileURLToPath(import.meta.url)), '..');
+const root = join(dirname(fileURLToPath(import.meta.url)), '../..');
 const bin = process.env.COOPSIM_BIN || join(root, 'target/debug/coopsim');
 const require = createRequire(import.meta.url);
 const TIMEOUT_MS = 60000;
@@ -205,9 +205,9 @@ try {
   page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
   page.on('pageerror', (e) => consoleErrors.push(String(e)));
   await openPage(page, `${base}/`, { consoleErrors });
-  await page.waitForFunction(() => window.coopsimReady === true && window.coopsimLabsReady === true, null, { timeout: TIMEOUT_MS })
+  await page.waitForFunction(() => window.coopsim?.ready === true && window.coopsim?.labsReady === true, null, { timeout: TIMEOUT_MS })
     .catch(async (e) => {
-      const said = await page.evaluate(() => [window.coopsimReady, window.coopsimLabsReady, document.getElementById('status')?.textContent,
+      const said = await page.evaluate(() => [window.coopsim?.ready, window.coopsim?.labsReady, document.getElementById('status')?.textContent,
         document.getElementById('labs-view')?.textContent.slice(0, 300)]).catch((err) => String(err));
       throw new Error(`the page did not start (ready: page, labs; status; labs view) = ${JSON.stringify(said)}; errors: ${consoleErrors.join(' | ')}; ${e.message}`);
     });
@@ -264,9 +264,9 @@ try {
     const inScenario = labDef.variant.every((p, i) => pointer(scenario, p.path) === (editedBy(p.path) ?? values[i]));
     const edits = Object.entries(labDef.steps[n - 1].edits || {}).every(([p, v]) => JSON.stringify(pointer(scenario, p)) === JSON.stringify(v));
     check(`"Apply step ${n}" loads the variant's step scenario into the simulator`, inScenario && edits);
-    await page.evaluate(() => { window.coopsimResult = null; });
+    await page.evaluate(() => { window.coopsim.result = null; });
     await page.click('#run-local');
-    await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'local', null, { timeout: TIMEOUT_MS });
+    await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'local', null, { timeout: TIMEOUT_MS });
     const done = await page.textContent(`#labs-step-done-${n}`);
     check(`step ${n} is marked run`, /run/.test(done), done);
   }
@@ -397,7 +397,7 @@ try {
 
   // Progress kept across a reload.
   await openPage(page, page.url(), { consoleErrors, navigate: () => page.reload() });
-  await page.waitForFunction(() => window.coopsimLabsReady === true && document.getElementById('labs-answer-q1'), null, { timeout: TIMEOUT_MS });
+  await page.waitForFunction(() => window.coopsim?.labsReady === true && document.getElementById('labs-answer-q1'), null, { timeout: TIMEOUT_MS });
   const kept = await page.inputValue('#labs-answer-q1');
   check('answers are kept in localStorage across a reload', kept === q1.toPrecision(6), kept);
 

@@ -1,14 +1,14 @@
 // Times a Monte Carlo sweep in the browser's sweep module (wasm) in V8 (Node, the engine of Chromium): every run alone
 // against the runs in SIMD batches (simd128, two lanes), and checks that both give the
-// same table: node web/bench-sweep-wasm.mjs [PRESET] [RUNS] [DURATION]
+// same table: node web/bench/bench-sweep-wasm.mjs [PRESET] [RUNS] [DURATION]
 // Prints the median of 5 interleaved rounds of each and the speed-up.
-import init, { run_sweep } from './pkg/sweep/coopsim_sim.js';
+import init, { run_sweep } from '../pkg/sweep/coopsim_sim.js';
 import { readFileSync } from 'node:fs';
 import { join, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 
 const here = dirname(fileURLToPath(import.meta.url));
-await init({ module_or_path: readFileSync(join(here, 'pkg/sweep/coopsim_sim_bg.wasm')) });
+await init({ module_or_path: readFileSync(join(here, '../pkg/sweep/coopsim_sim_bg.wasm')) });
 const preset = process.argv[2] || 'inconsistent_pd';
 const runs = Number(process.argv[3] || 32);
 const duration = Number(process.argv[4] || 1);

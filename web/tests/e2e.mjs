@@ -11,7 +11,7 @@
 // sample; a URDF file picked for an arm, set up from the object's pose; a malformed URDF's
 // error with its line). Leaves screenshots in target/e2e/.
 //
-//   COOPSIM_BIN=target/debug/coopsim node web/e2e.mjs
+//   COOPSIM_BIN=target/debug/coopsim node web/tests/e2e.mjs
 import { startServer, launchBrowser, openPage } from './harness.mjs';
 import { execFileSync } from 'node:child_process';
 import { get as httpGet } from 'node:http';
@@ -19,7 +19,7 @@ import { writeFileSync, mkdirSync, readFileSync } from 'node:fs';
 import { join, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 
-const root = join(dirname(fileURLToPath(import.meta.url)), '..');
+const root = join(dirname(fileURLToPath(import.meta.url)), '../..');
 const bin = process.env.COOPSIM_BIN || join(root, 'target/debug/coopsim');
 // The browser and native runs execute the same Rust code, and SPEC says wasm = native:
 // every number of every sample of every series is compared (issue 9, item 24), to 1e-12
@@ -48,7 +48,7 @@ const LOCAL_RUN_BOUND_MS = 20000;
 // guard stops growth beyond that; loading the labs as a second module only when the Labs
 // view opens is the way back under 400 KB for the simulator.
 const WASM_GZIP_BUDGET = 480 * 1024;
-// app.js's SSE_GIVE_UP_MS: how long the page tries to reconnect a job's event stream.
+// SSE_GIVE_UP_MS of web/js/server.js: how long the page tries to reconnect a job's event stream.
 const PAGE_SSE_GIVE_UP_MS = 20000;
 // Within that time the page retries with a backoff from 0.5 s to 4 s: about 8 attempts,
 // never a tight loop (this bound), and more than one (it did retry).
@@ -113,9 +113,9 @@ async function urlCaughtUp(page) {
 
 // A server run: resolves when its result is shown or the status says it failed.
 async function serverRunOutcome(page) {
-  await page.waitForFunction(() => (window.coopsimResult && window.coopsimResultSource === 'server')
+  await page.waitForFunction(() => (window.coopsim.result && window.coopsim.resultSource === 'server')
     || /failed/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS + PAGE_SSE_GIVE_UP_MS });
-  return page.evaluate(() => ({ result: window.coopsimResult, status: document.getElementById('status').textContent }));
+  return page.evaluate(() => ({ result: window.coopsim.result, status: document.getElementById('status').textContent }));
 }
 
 // axe-core's serious and critical violations on the page as it is now. The script is
@@ -164,7 +164,7 @@ try {
   });
   page.on('pageerror', (e) => consoleErrors.push(String(e)));
   await openPage(page, `${base}/`, { consoleErrors });
-  await page.waitForFunction(() => window.coopsimReady === true, null, { timeout: TIMEOUT_MS });
+  await page.waitForFunction(() => window.coopsim?.ready === true, null, { timeout: TIMEOUT_MS });
   const presetCount = await page.locator('#preset option').count();
   check('preset picker lists the presets', presetCount >= 10, `${presetCount} presets`);
   const stableIds = ['run-local', 'run-server', 'preset', 'progress', 'plot-abs', 'plot-rel', 'plot-hint', 'plot-lyapunov'];
@@ -176,13 +176,13 @@ try {
   await page.dispatchEvent('#duration', 'change');
   const t0 = Date.now();
   await page.click('#run-local');
-  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'local', null, { timeout: TIMEOUT_MS });
+  await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'local', null, { timeout: TIMEOUT_MS });
   const wallMs = Date.now() - t0;
-  const timing = await page.evaluate(() => window.coopsimTiming);
-  const local = await page.evaluate(() => window.coopsimResult);
+  const timing = await page.evaluate(() => window.coopsim.timing);
+  const local = await page.evaluate(() => window.coopsim.result);
   const scenario = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
   check('local run reaches the duration', local.summary.final.t === 5, `t = ${local.summary.final.t}`);
-  // The page's target is 1 s click to plots (measured by web/bench-page.mjs, BENCHMARKS.md);
+  // The page's target is 1 s click to plots (measured by web/bench/bench-page.mjs, BENCHMARKS.md);
   // a test on a loaded 2-core machine asserts only that the run completes within a bound
   // no scheduling delay reaches, and that the worker's simulation is part of the time.
   check(`a 5 s preset completes in the browser within ${LOCAL_RUN_BOUND_MS / 1000} s, plots included`,
@@ -219,10 +219,10 @@ try {
     await page.fill(`#sigma-${k}`, '0');
     await page.dispatchEvent(`#sigma-${k}`, 'input');
   }
-  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.evaluate(() => { window.coopsim.result = null; });
   await page.click('#run-local');
-  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'local', null, { timeout: TIMEOUT_MS });
-  const filtered = await page.evaluate(() => window.coopsimResult.summary.final.h_int);
+  await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'local', null, { timeout: TIMEOUT_MS });
+  const filtered = await page.evaluate(() => window.coopsim.result.summary.final.h_int);
   const hmax = Math.max(...filtered.map(Math.abs));
   const before = Math.max(...local.summary.final.h_int.map(Math.abs));
   check('Σ = 0 removes the internal forces', hmax < 1e-6 * Math.max(1, before), `|h_int| ${hmax.toExponential(2)} (was ${before.toFixed(3)})`);
@@ -254,23 +254,23 @@ try {
   // Cancel stops a local run and leaves the page ready for the next one.
   await page.fill('#duration', '50');
   await page.dispatchEvent('#duration', 'change');
-  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.evaluate(() => { window.coopsim.result = null; });
   await page.click('#run-local');
   await page.waitForFunction(() => document.getElementById('progress').value > 0.05, null, { timeout: TIMEOUT_MS });
   await page.click('#cancel');
   const status = await page.locator('#status').textContent();
   check('cancel stops a browser run', status.includes('Cancelled') && !(await page.locator('#run-local').isDisabled()), status);
   await page.waitForTimeout(300);
-  check('a cancelled run leaves no result', await page.evaluate(() => window.coopsimResult === null));
+  check('a cancelled run leaves no result', await page.evaluate(() => window.coopsim.result === null));
 
   // Server run of the same scenario: round trip through POST, SSE, result.
   await page.selectOption('#preset', 'general_grasp');
   await page.fill('#duration', '2');
   await page.dispatchEvent('#duration', 'change');
-  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.evaluate(() => { window.coopsim.result = null; });
   await page.click('#run-server');
-  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'server', null, { timeout: TIMEOUT_MS });
-  const server = await page.evaluate(() => window.coopsimResult);
+  await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'server', null, { timeout: TIMEOUT_MS });
+  const server = await page.evaluate(() => window.coopsim.result);
   const scenario2 = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
   compareAll('server run equals native coopsim run in every sample (1e-12 relative)', server, nativeResult(scenario2, tmp, true));
   check('server run draws the plots', (await inkPixels(page, 'plot-hint')) > MIN_INK_PIXELS);
@@ -289,7 +289,7 @@ try {
   });
   expectedConsoleErrors = /EventSource|status of 503/;
   failEvents = (n) => n === 1;
-  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.evaluate(() => { window.coopsim.result = null; });
   await page.click('#run-server');
   const recovered = await serverRunOutcome(page);
   check('a failed event stream is reconnected and the server run completes',
@@ -297,7 +297,7 @@ try {
     `${eventsRequests} event-stream requests; status ${JSON.stringify(recovered.status)}`);
   eventsRequests = 0;
   failEvents = () => true;
-  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.evaluate(() => { window.coopsim.result = null; });
   const tGiveUp = Date.now();
   await page.click('#run-server');
   const gaveUp = await serverRunOutcome(page);
@@ -314,8 +314,8 @@ try {
   await page.fill('#sweep-path', '/controller/sigma/0');
   await page.fill('#sweep-values', '0, 0.5, 1');
   await page.click('#run-sweep');
-  await page.waitForFunction(() => window.coopsimSweep && window.coopsimSweep.runs === 3, null, { timeout: TIMEOUT_MS });
-  const sweep = await page.evaluate(() => window.coopsimSweep);
+  await page.waitForFunction(() => window.coopsim.sweep && window.coopsim.sweep.runs === 3, null, { timeout: TIMEOUT_MS });
+  const sweep = await page.evaluate(() => window.coopsim.sweep);
   check('a server sweep completes', sweep.succeeded === 3, `${sweep.succeeded} of ${sweep.runs}`);
   check('the sweep is plotted', (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS);
 
@@ -324,10 +324,10 @@ try {
   // value and count equal. The sweep module is fetched for it, not before.
   const moduleFetched = () => requested.some((u) => u.includes('/pkg/sweep/coopsim_sim_bg.wasm'));
   const notBefore = !moduleFetched();
-  await page.evaluate(() => { window.coopsimSweep = null; });
+  await page.evaluate(() => { window.coopsim.sweep = null; });
   await page.click('#run-sweep-local');
-  await page.waitForFunction(() => window.coopsimSweep || /Browser sweep failed/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
-  const localSweep = await page.evaluate(() => window.coopsimSweep);
+  await page.waitForFunction(() => window.coopsim.sweep || /Browser sweep failed/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
+  const localSweep = await page.evaluate(() => window.coopsim.sweep);
   const sweepDiff = localSweep ? maxDiff({ ...localSweep, wall_time_s: 0 }, { ...sweep, wall_time_s: 0 }, '', true) : [Infinity, 'no table'];
   check('a browser sweep gives the server\'s table (every number to 1e-12 relative)', sweepDiff[0] <= NATIVE_TOL && localSweep.runs === 3,
     `${await page.locator('#status').textContent()} largest difference ${sweepDiff[0].toExponential(2)} at ${sweepDiff[1] || '-'}`);
@@ -387,15 +387,15 @@ try {
   await page.fill('#sweep-values', '0, 1');
   await page.fill('#sweep-path-2', '/object/mass');
   await page.fill('#sweep-values-2', '3, 3.5');
-  await page.evaluate(() => { window.coopsimSweep = null; document.getElementById('status').textContent = ''; });
+  await page.evaluate(() => { window.coopsim.sweep = null; document.getElementById('status').textContent = ''; });
   await page.click('#run-sweep');
-  await page.waitForFunction(() => window.coopsimSweep || /Sweep failed|not submitted/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
+  await page.waitForFunction(() => window.coopsim.sweep || /Sweep failed|not submitted/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
   const sweepStatus = [await page.locator('#status').textContent(), ...await page.locator('#sweep-panel .field-error').allTextContents()].join(' | ');
-  check('a two-parameter sweep runs and clears the field messages', (await page.evaluate(() => window.coopsimSweep?.runs)) === 4
+  check('a two-parameter sweep runs and clears the field messages', (await page.evaluate(() => window.coopsim.sweep?.runs)) === 4
     && (await page.locator('#sweep-panel .field-error').count()) === 0 && (await page.getAttribute('#sweep-values', 'aria-invalid')) === null, sweepStatus);
   await page.selectOption('#sweep-against', '1', { timeout: 5000 });
-  const plot2 = await page.evaluate(() => ({ ...window.coopsimSweepPlot, caption: document.getElementById('plot-sweep-caption').textContent }));
-  const sweep2 = await page.evaluate(() => window.coopsimSweep);
+  const plot2 = await page.evaluate(() => ({ ...window.coopsim.sweepPlot, caption: document.getElementById('plot-sweep-caption').textContent }));
+  const sweep2 = await page.evaluate(() => window.coopsim.sweep);
   const xs = (plot2.points || []).map((p) => p[0]);
   check('the sweep is plotted against the chosen parameter',
     sweep2.parameters[1] === '/object/mass' && plot2.parameter === 1 && xs.length === 4 && xs.every((x) => x === 3 || x === 3.5)
@@ -467,7 +467,7 @@ try {
   const url = page.url();
   const page2 = await context.newPage();
   await openPage(page2, url);
-  await page2.waitForFunction(() => window.coopsimReady === true, null, { timeout: TIMEOUT_MS });
+  await page2.waitForFunction(() => window.coopsim?.ready === true, null, { timeout: TIMEOUT_MS });
   const shared = await page2.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
   check('a shared link restores the scenario', JSON.stringify(shared) === JSON.stringify(scenario2));
   await page2.close();
@@ -476,10 +476,10 @@ try {
   // A Panda (7 joints) and a UR5 (6) run in the browser equal the native run in every
   // sample of every series.
   await page.selectOption('#preset', 'panda_ur5');
-  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.evaluate(() => { window.coopsim.result = null; });
   await page.click('#run-local');
-  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'local', null, { timeout: TIMEOUT_MS });
-  const pandaUr5 = await page.evaluate(() => window.coopsimResult);
+  await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'local', null, { timeout: TIMEOUT_MS });
+  const pandaUr5 = await page.evaluate(() => window.coopsim.result);
   const pandaUr5Scenario = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
   check('panda_ur5 runs in the browser with 7 + 6 joints',
     pandaUr5.arms.map((a) => a.n).join('+') === '7+6' && pandaUr5.series.every((x) => x.q.length === 13 && x.tau.length === 13),
@@ -508,10 +508,10 @@ try {
   check('panda_pair_ik is set up from the object\'s pose', await page.isChecked('#mode-pose0'));
   await page.fill('#duration', '1');
   await page.dispatchEvent('#duration', 'change');
-  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.evaluate(() => { window.coopsim.result = null; });
   await page.click('#run-local');
-  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'local', null, { timeout: TIMEOUT_MS });
-  const ik = await page.evaluate(() => window.coopsimResult);
+  await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'local', null, { timeout: TIMEOUT_MS });
+  const ik = await page.evaluate(() => window.coopsim.result);
   const ikTable = await page.locator('#q0-summary').textContent();
   check('panda_pair_ik runs in the browser with q0 solved by inverse kinematics',
     ik.summary.final.t === 1 && ik.arms.every((a) => a.q0_source === 'inverse_kinematics') && ikTable.includes('panda_joint7') && ikTable.includes('inverse kinematics'));
@@ -551,10 +551,10 @@ try {
     fieldErrors.join(' | ') || `kd ${urdfScenario.controller.kd.length} values`);
   const q0Before = await page.locator('#q0-summary').textContent();
   check('the solved q0 of the URDF arm is shown before the run', q0Before.includes('shoulder_pan_joint') && q0Before.includes('wrist_3_joint'));
-  await page.evaluate(() => { window.coopsimResult = null; });
+  await page.evaluate(() => { window.coopsim.result = null; });
   await page.click('#run-local');
-  await page.waitForFunction(() => window.coopsimResult && window.coopsimResultSource === 'local', null, { timeout: TIMEOUT_MS });
-  const urdfRun = await page.evaluate(() => window.coopsimResult);
+  await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'local', null, { timeout: TIMEOUT_MS });
+  const urdfRun = await page.evaluate(() => window.coopsim.result);
   const q0After = await page.locator('#q0-summary').textContent();
   check('the URDF arm runs, and the resolved q0 is shown',
     urdfRun.arms[1].n === 6 && urdfRun.arms[1].q0_source === 'inverse_kinematics' && q0After.includes('shoulder_pan_joint')
@@ -594,7 +594,7 @@ try {
   writeFileSync(join(root, 'target/e2e/timing.json'), JSON.stringify({ wallMs, ...timing, wasmBytes: wasm.bytes, wasmGzipBytes: gz.n }, null, 2));
 } catch (e) {
   // A step that threw (a wait that timed out): a failure, reported with the checks so far.
-  const pages = await Promise.all(context.pages().map((pg) => pg.evaluate(() => `${location.href}: ready ${window.coopsimReady === true}, status ${JSON.stringify(document.getElementById('status')?.textContent ?? null)}, body ${JSON.stringify(document.body?.textContent.slice(0, 120) ?? null)}`).catch((err) => String(err))));
+  const pages = await Promise.all(context.pages().map((pg) => pg.evaluate(() => `${location.href}: ready ${window.coopsim?.ready === true}, status ${JSON.stringify(document.getElementById('status')?.textContent ?? null)}, body ${JSON.stringify(document.body?.textContent.slice(0, 120) ?? null)}`).catch((err) => String(err))));
   check('the test runs to its end', false, `${String(e && e.stack ? e.stack : e).split('\n').slice(0, 3).join(' ')} (pages: ${pages.join('; ')})`);
 } finally {
   await context.close();

@@ -1,4 +1,4 @@
-// Shared by the page's end-to-end test (e2e.mjs) and its benchmark (bench-page.mjs):
+// Shared by the page's end-to-end tests (e2e.mjs, e2e-labs.mjs) and its benchmark (web/bench/bench-page.mjs):
 // start the real server on a free port, and launch Debian's Chromium through
 // playwright-core with the flags this machine needs (no background networking).
 import { chromium } from 'playwright-core';
