@@ -270,19 +270,18 @@ try {
     const done = await page.textContent(`#labs-step-done-${n}`);
     check(`step ${n} is marked run`, /run/.test(done), done);
   }
-  // The variant against the server's (when its lab routes are there).
+  // The variant against the server's (GET /v1/labs/{id}/variants/{seed}: it must answer).
   const fromServer = await page.evaluate(async ([lab, seed]) => {
     const r = await fetch(`v1/labs/${lab}/variants/${seed}`);
-    return r.status === 200 ? r.text() : null;
+    return { status: r.status, text: await r.text() };
   }, [LAB, seed]);
-  if (fromServer != null) {
-    const body = JSON.parse(fromServer);
-    const v = body.variant || body;
-    const seedDigits = (fromServer.match(/"seed":\s*(\d+)/) || [])[1];
-    check('the page\'s variant equals the server\'s (same seed, same values, same step scenarios)', seedDigits === seed
-      && v.values.every((x, i) => x.value === values[i]) && deepEqual(v.steps, stepScenarios), `seed ${seedDigits}`);
-  } else {
-    results.push('note the server has no GET /v1/labs/{id}/variants/{seed} yet: variant not compared with it');
+  {
+    const body = fromServer.status === 200 ? JSON.parse(fromServer.text) : null;
+    const v = body && (body.variant || body);
+    const seedDigits = (fromServer.text.match(/"seed":\s*(\d+)/) || [])[1];
+    check('the page\'s variant equals the server\'s (same seed, same values, same step scenarios)', fromServer.status === 200 && seedDigits === seed
+      && v.values.every((x, i) => x.value === values[i]) && deepEqual(v.steps, stepScenarios),
+      fromServer.status === 200 ? `seed ${seedDigits}` : `HTTP ${fromServer.status}: ${fromServer.text.slice(0, 200)}`);
   }
 
   // Answers: one right (from the native run of step 1's scenario), one wrong.
@@ -408,5 +407,5 @@ try {
   proc.kill('SIGTERM');
 }
 console.log(results.join('\n'));
-console.log(`${results.filter((r) => !r.startsWith('note')).length - failures} passed, ${failures} failed`);
+console.log(`${results.length - failures} passed, ${failures} failed`);
 process.exit(failures ? 1 : 0);

@@ -33,8 +33,25 @@ const bin = process.env.COOPSIM_BIN || join(root, 'target/debug/coopsim');
 // 5 s run was 1.8e-12 N absolute on h_ext of 30 N (6e-14 relative) for inconsistent_pd
 // and 8.6e-13 N m on a torque of 23 N m for panda_ur5. The check prints both measures.
 const NATIVE_TOL = 1e-12;
-// Plots are "drawn" when this many pixels are not white (the axes alone give thousands).
-const MIN_INK_PIXELS = 2000;
+// A canvas is "drawn" when enough of its pixels have a series' colour: the axes, grid and
+// labels alone (thousands of non-white pixels) do not count, so a curve that is not drawn
+// (NaN, one sample) fails. The colours: the plots' curves (wasm-sim/src/plot.rs,
+// AXIS_COLORS; the sweep plot's points in the last) and the 3D view's two arms (the last
+// and the first, web/js/view3d.js).
+const SERIES_COLORS = [[214, 39, 40], [44, 160, 44], [31, 119, 180]];
+// A pixel has a series' colour when each channel is within this of it: a curve's
+// anti-aliased edge blends into white, and the axes, grid and text are grey.
+const SERIES_COLOR_TOLERANCE = 40;
+// A plot's curves: at least this many pixels of a series' colour. The legend's swatches
+// alone give about 40 a series (16 x 2 px; at most 6 in a plot); one curve across the
+// narrowest plot (a phone's, about 250 px of plot area) at its 2 px stroke gives 500.
+const MIN_SERIES_PIXELS = 400;
+// The 3D view's arms: the legend (two 14 x 4 swatches) and the bases (two 12 x 8
+// squares) give 304 pixels of the arms' colours; two arms of 6 or 7 links at 5 px give
+// thousands.
+const MIN_ARM_PIXELS = 1000;
+// The sweep plot: a point is a filled circle of radius 3 (about 28 pixels).
+const MIN_POINT_PIXELS = 15;
 const TIMEOUT_MS = 60000;
 // A bound for the 5 s local run that a loaded machine stays far below (its target is 1 s;
 // 1.2 s was seen on a clone whose machine was building at the same time).
@@ -130,15 +147,35 @@ async function axeViolations(page) {
 }
 const describeViolations = (vs) => vs.map((v) => `${v.impact} ${v.id} (${v.help}): ${v.nodes.join(', ')}`).join(' | ') || 'none';
 
-async function inkPixels(page, id) {
-  return page.evaluate((id) => {
+// The pixels of canvas `id` that have one of the series' colours.
+async function seriesPixels(page, id) {
+  return page.evaluate(([id, colors, tol]) => {
     const c = document.getElementById(id);
     const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
     let n = 0;
-    for (let i = 0; i < d.length; i += 4) if (d[i] < 240 || d[i + 1] < 240 || d[i + 2] < 240) n += 1;
+    for (let i = 0; i < d.length; i += 4) {
+      if (d[i + 3] > 0 && colors.some((k) => Math.abs(d[i] - k[0]) <= tol && Math.abs(d[i + 1] - k[1]) <= tol && Math.abs(d[i + 2] - k[2]) <= tol)) n += 1;
+    }
     return n;
-  }, id);
+  }, [id, SERIES_COLORS, SERIES_COLOR_TOLERANCE]);
 }
+
+// Paints canvases white: a check after a step then sees only what that step drew (a
+// path that never redraws would otherwise pass on an earlier step's drawing).
+async function blank(page, ids) {
+  await page.evaluate((ids) => {
+    for (const id of ids) {
+      const c = document.getElementById(id);
+      const g = c.getContext('2d');
+      g.save();
+      g.setTransform(1, 0, 0, 1, 0, 0);
+      g.fillStyle = '#fff';
+      g.fillRect(0, 0, c.width, c.height);
+      g.restore();
+    }
+  }, ids);
+}
+const RUN_CANVASES = ['plot-abs', 'plot-rel', 'plot-hint', 'plot-lyapunov', 'view3d'];
 
 mkdirSync(join(root, 'target/e2e'), { recursive: true });
 const { proc, base, tmp } = await startServer(bin, root, TIMEOUT_MS);
@@ -174,6 +211,7 @@ try {
   await page.selectOption('#preset', 'inconsistent_pd');
   await page.fill('#duration', '5');
   await page.dispatchEvent('#duration', 'change');
+  await blank(page, RUN_CANVASES);
   const t0 = Date.now();
   await page.click('#run-local');
   await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'local', null, { timeout: TIMEOUT_MS });
@@ -188,9 +226,10 @@ try {
   check(`a 5 s preset completes in the browser within ${LOCAL_RUN_BOUND_MS / 1000} s, plots included`,
     wallMs < LOCAL_RUN_BOUND_MS && timing.simulateMs <= wallMs,
     `${wallMs} ms click to result (simulation ${timing.simulateMs.toFixed(0)} ms in the worker)`);
-  for (const id of ['plot-abs', 'plot-rel', 'plot-hint', 'plot-lyapunov', 'view3d']) {
-    const ink = await inkPixels(page, id);
-    check(`#${id} is drawn`, ink > MIN_INK_PIXELS, `${ink} non-white pixels`);
+  for (const id of RUN_CANVASES) {
+    const ink = await seriesPixels(page, id);
+    const min = id === 'view3d' ? MIN_ARM_PIXELS : MIN_SERIES_PIXELS;
+    check(`#${id} is drawn`, ink > min, `${ink} pixels of the series' colours`);
   }
   compareAll('inconsistent_pd: browser equals native in every sample of every series (1e-12 relative)', local, nativeResult(scenario, tmp, true));
   // Each plot's text alternative: a caption with the final values, its canvas's name.
@@ -268,12 +307,15 @@ try {
   await page.fill('#duration', '2');
   await page.dispatchEvent('#duration', 'change');
   await page.evaluate(() => { window.coopsim.result = null; });
+  await blank(page, RUN_CANVASES);
   await page.click('#run-server');
   await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'server', null, { timeout: TIMEOUT_MS });
   const server = await page.evaluate(() => window.coopsim.result);
   const scenario2 = await page.evaluate(() => JSON.parse(document.getElementById('scenario-json').value));
   compareAll('server run equals native coopsim run in every sample (1e-12 relative)', server, nativeResult(scenario2, tmp, true));
-  check('server run draws the plots', (await inkPixels(page, 'plot-hint')) > MIN_INK_PIXELS);
+  const serverInk = await Promise.all(RUN_CANVASES.map((id) => seriesPixels(page, id)));
+  check('server run draws the plots', serverInk.every((n, k) => n > (RUN_CANVASES[k] === 'view3d' ? MIN_ARM_PIXELS : MIN_SERIES_PIXELS)),
+    RUN_CANVASES.map((id, k) => `${id} ${serverInk[k]}`).join(', '));
 
   // The job's event stream fails once (503): the page reconnects and gets the result.
   // Then it fails every time: the page gives up after a bounded time and says so.
@@ -313,11 +355,12 @@ try {
   await page.click('#sweep-panel summary');
   await page.fill('#sweep-path', '/controller/sigma/0');
   await page.fill('#sweep-values', '0, 0.5, 1');
+  await blank(page, ['plot-sweep']);
   await page.click('#run-sweep');
   await page.waitForFunction(() => window.coopsim.sweep && window.coopsim.sweep.runs === 3, null, { timeout: TIMEOUT_MS });
   const sweep = await page.evaluate(() => window.coopsim.sweep);
   check('a server sweep completes', sweep.succeeded === 3, `${sweep.succeeded} of ${sweep.runs}`);
-  check('the sweep is plotted', (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS);
+  check('the sweep is plotted', (await seriesPixels(page, 'plot-sweep')) > 3 * MIN_POINT_PIXELS);
 
   // The same sweep in the browser (the sweep module, its runs in SIMD batches): the
   // server's table, every number to NATIVE_TOL (wasm's libm, see there), every status,
@@ -325,6 +368,7 @@ try {
   const moduleFetched = () => requested.some((u) => u.includes('/pkg/sweep/coopsim_sim_bg.wasm'));
   const notBefore = !moduleFetched();
   await page.evaluate(() => { window.coopsim.sweep = null; });
+  await blank(page, ['plot-sweep']);
   await page.click('#run-sweep-local');
   await page.waitForFunction(() => window.coopsim.sweep || /Browser sweep failed/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
   const localSweep = await page.evaluate(() => window.coopsim.sweep);
@@ -332,7 +376,7 @@ try {
   check('a browser sweep gives the server\'s table (every number to 1e-12 relative)', sweepDiff[0] <= NATIVE_TOL && localSweep.runs === 3,
     `${await page.locator('#status').textContent()} largest difference ${sweepDiff[0].toExponential(2)} at ${sweepDiff[1] || '-'}`);
   check('the sweep module is loaded for the first browser sweep, not with the page', notBefore && moduleFetched(), `fetched before: ${!notBefore}`);
-  check('the browser sweep is plotted', /Browser sweep done/.test(await page.locator('#status').textContent()) && (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS);
+  check('the browser sweep is plotted', /Browser sweep done/.test(await page.locator('#status').textContent()) && (await seriesPixels(page, 'plot-sweep')) > 3 * MIN_POINT_PIXELS);
   // The browser's objection to a value out of range is shown at the field, as the server's.
   await page.fill('#sweep-values', '0, 2');
   await page.click('#run-sweep-local');
@@ -388,6 +432,7 @@ try {
   await page.fill('#sweep-path-2', '/object/mass');
   await page.fill('#sweep-values-2', '3, 3.5');
   await page.evaluate(() => { window.coopsim.sweep = null; document.getElementById('status').textContent = ''; });
+  await blank(page, ['plot-sweep']);
   await page.click('#run-sweep');
   await page.waitForFunction(() => window.coopsim.sweep || /Sweep failed|not submitted/.test(document.getElementById('status').textContent), null, { timeout: TIMEOUT_MS });
   const sweepStatus = [await page.locator('#status').textContent(), ...await page.locator('#sweep-panel .field-error').allTextContents()].join(' | ');
@@ -399,16 +444,17 @@ try {
   const xs = (plot2.points || []).map((p) => p[0]);
   check('the sweep is plotted against the chosen parameter',
     sweep2.parameters[1] === '/object/mass' && plot2.parameter === 1 && xs.length === 4 && xs.every((x) => x === 3 || x === 3.5)
-      && String(plot2.caption).startsWith(`${plot2.quantity} against /object/mass`) && (await inkPixels(page, 'plot-sweep')) > MIN_INK_PIXELS,
+      && String(plot2.caption).startsWith(`${plot2.quantity} against /object/mass`) && (await seriesPixels(page, 'plot-sweep')) > 4 * MIN_POINT_PIXELS,
     JSON.stringify(String(plot2.caption).slice(0, 140)));
   await page.fill('#sweep-path-2', '');
   await page.fill('#sweep-values-2', '');
 
   // Phone-sized screen: the plots redraw at the narrow width.
+  await blank(page, ['plot-abs']);
   await page.setViewportSize({ width: 390, height: 844 });
   await page.waitForTimeout(400);
   const narrow = await page.evaluate(() => document.getElementById('plot-abs').width);
-  check('plots redraw at a phone width', narrow <= 390 && (await inkPixels(page, 'plot-abs')) > MIN_INK_PIXELS, `${narrow} px wide`);
+  check('plots redraw at a phone width', narrow <= 390 && (await seriesPixels(page, 'plot-abs')) > MIN_SERIES_PIXELS, `${narrow} px wide`);
   await page.screenshot({ path: join(root, 'target/e2e/phone.png'), fullPage: false });
   await page.setViewportSize({ width: 1280, height: 1800 });
   await page.waitForTimeout(400);
@@ -477,6 +523,7 @@ try {
   // sample of every series.
   await page.selectOption('#preset', 'panda_ur5');
   await page.evaluate(() => { window.coopsim.result = null; });
+  await blank(page, ['view3d']);
   await page.click('#run-local');
   await page.waitForFunction(() => window.coopsim.result && window.coopsim.resultSource === 'local', null, { timeout: TIMEOUT_MS });
   const pandaUr5 = await page.evaluate(() => window.coopsim.result);
@@ -485,7 +532,8 @@ try {
     pandaUr5.arms.map((a) => a.n).join('+') === '7+6' && pandaUr5.series.every((x) => x.q.length === 13 && x.tau.length === 13),
     pandaUr5.arms.map((a) => `${a.model} ${a.n}`).join(', '));
   compareAll('panda_ur5: browser equals native in every sample of every series (1e-12 relative)', pandaUr5, nativeResult(pandaUr5Scenario, tmp, true));
-  check('the 3D view is drawn for a Panda and a UR5', (await inkPixels(page, 'view3d')) > MIN_INK_PIXELS);
+  const pandaUr5Ink = await seriesPixels(page, 'view3d');
+  check('the 3D view is drawn for a Panda and a UR5', pandaUr5Ink > MIN_ARM_PIXELS, `${pandaUr5Ink} pixels of the arms' colours`);
   // The tool pose of its UR5 (arm 2), as the form shows it, for the URDF check below.
   await page.click('#arm-1 details.poses summary');
   const ur5Tool = { pos: await page.inputValue('#tool-pos-1'), rpy: await page.inputValue('#tool-rpy-1') };
@@ -496,10 +544,11 @@ try {
     `${head.length} columns`);
 
   // A Panda pair: the generic 3D view draws both 7-joint chains.
+  await blank(page, ['view3d']);
   await page.selectOption('#preset', 'panda_pair');
   await page.waitForTimeout(200);
-  const pairInk = await inkPixels(page, 'view3d');
-  check('the 3D view is drawn for a Panda pair', pairInk > MIN_INK_PIXELS, `${pairInk} non-white pixels`);
+  const pairInk = await seriesPixels(page, 'view3d');
+  check('the 3D view is drawn for a Panda pair', pairInk > MIN_ARM_PIXELS, `${pairInk} pixels of the arms' colours`);
   await page.locator('#view3d').screenshot({ path: join(root, 'target/e2e/view-panda-pair.png') });
   check('the K_D label counts the Panda pair\'s joints', (await page.locator('#kd-count').textContent()) === '7 or 14');
 
