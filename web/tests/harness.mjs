@@ -18,7 +18,9 @@ export function startServer(bin, root, timeoutMs, extraArgs = []) {
     const timer = setTimeout(() => reject(new Error(`server did not start: ${buf}`)), timeoutMs);
     proc.stderr.on('data', (d) => {
       buf += d.toString();
-      const m = buf.match(/coopsim serving on (http:\/\/\S+)/);
+      // The whole address: stderr may arrive cut anywhere (a chunk ending in "http://127"
+      // was seen on a loaded machine), so the address counts once a space follows it.
+      const m = buf.match(/coopsim serving on (http:\/\/\S+)\s/);
       if (m) { clearTimeout(timer); resolve({ proc, base: m[1], tmp }); }
     });
     proc.on('exit', (code) => reject(new Error(`server exited with ${code}: ${buf}`)));
