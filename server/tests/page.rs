@@ -141,7 +141,8 @@ fn the_page_loads_exactly_the_served_files() {
     );
     let mut todo = vec!["index.html".to_string()];
     while let Some(file) = todo.pop() {
-        let Ok(text) = std::fs::read_to_string(web.join(&file)) else {
+        let path = web.join(&file);
+        if !path.is_file() {
             // The wasm build (pkg/) is made by scripts/build-web.sh: without it, what its
             // files load cannot be told (checked below only when it is there).
             assert!(
@@ -149,10 +150,13 @@ fn the_page_loads_exactly_the_served_files() {
                 "{file} is referenced but missing"
             );
             continue;
-        };
-        if file.ends_with(".wasm") || file.ends_with(".svg") {
+        }
+        // Files that reference nothing (the modules, images, fonts, license texts).
+        let leaf = [".wasm", ".svg", ".woff2", ".woff", ".ttf", ".LICENSE"];
+        if leaf.iter().any(|ext| file.ends_with(ext)) {
             continue;
         }
+        let text = std::fs::read_to_string(&path).unwrap();
         for r in references(&file, &text) {
             if loaded.insert(r.clone()) {
                 todo.push(r);
