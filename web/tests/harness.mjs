@@ -1,4 +1,4 @@
-// Shared by the page's end-to-end test (e2e.mjs) and its benchmark (bench-page.mjs):
+// Shared by the page's end-to-end tests (e2e.mjs, e2e-labs.mjs) and its benchmark (web/bench/bench-page.mjs):
 // start the real server on a free port, and launch Debian's Chromium through
 // playwright-core with the flags this machine needs (no background networking).
 import { chromium } from 'playwright-core';
@@ -18,7 +18,9 @@ export function startServer(bin, root, timeoutMs, extraArgs = []) {
     const timer = setTimeout(() => reject(new Error(`server did not start: ${buf}`)), timeoutMs);
     proc.stderr.on('data', (d) => {
       buf += d.toString();
-      const m = buf.match(/coopsim serving on (http:\/\/\S+)/);
+      // The whole address: stderr may arrive cut anywhere (a chunk ending in "http://127"
+      // was seen on a loaded machine), so the address counts once a space follows it.
+      const m = buf.match(/coopsim serving on (http:\/\/\S+)\s/);
       if (m) { clearTimeout(timer); resolve({ proc, base: m[1], tmp }); }
     });
     proc.on('exit', (code) => reject(new Error(`server exited with ${code}: ${buf}`)));
