@@ -372,33 +372,42 @@ impl LawContext {
             self.quantities()?.action.e.as_slice(),
         ))
     }
+    /// M(q) = blockdiag(M_1, M_2) (n, n) of (8) [kg m^2, kg].
     fn mass_matrix<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         Ok(self.quantities()?.mass_matrix(py))
     }
+    /// g(q) of both arms (n,) [N m, N] (the true model).
     fn gravity<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let q = self.quantities()?;
         Ok(q.per_arm(py, &q.data.gravity_torque))
     }
+    /// C(q, qd) qd + g(q) of both arms (n,) (viscous friction not included).
     fn bias<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let q = self.quantities()?;
         Ok(q.per_arm(py, &q.data.bias))
     }
+    /// J = blockdiag(J_1, J_2) (12, n): the tools' geometric Jacobians, world axes.
     fn jacobian<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         Ok(self.quantities()?.jacobian(py))
     }
+    /// (J_1 (6, n_1), J_2 (6, n_2)).
     fn jacobians<'py>(&self, py: Python<'py>) -> PyResult<MatrixPair<'py>> {
         let q = self.quantities()?;
         Ok((q.arm_jacobian(py, 0), q.arm_jacobian(py, 1)))
     }
+    /// W (6, 12) of (10): h_ext = W h.
     fn grasp_matrix<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         Ok(self.quantities()?.grasp(py, Grasp::W))
     }
+    /// W^+ = 1/2 [G_1^-1; G_2^-1] (12, 6), SPEC's load distribution.
     fn w_plus<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         Ok(self.quantities()?.grasp(py, Grasp::WPlus))
     }
+    /// V = [G_1^-1; -G_2^-1] (12, 6).
     fn v<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         Ok(self.quantities()?.grasp(py, Grasp::V))
     }
+    /// V^+ = 1/2 [G_1, -G_2] (6, 12) of (11): h_int = V^+ h.
     fn v_plus<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         Ok(self.quantities()?.grasp(py, Grasp::VPlus))
     }
@@ -436,15 +445,22 @@ impl LawContext {
         let accel = solve_for(py, ctx, tau)?;
         Ok(self.quantities()?.stacked(py, &accel.qdd))
     }
+    /// Tool positions `p` and signed quaternions `q` [w, x, y, z], the absolute and
+    /// relative variables `p_a, q_a, p_r, q_r` (1)-(7), `errors` (21), `q_err`, the
+    /// set-points `p_d, q_d` and the tool twists `v`.
     fn taskspace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         self.quantities()?.taskspace(py)
     }
+    /// The object's `position` [m], `orientation` [w, x, y, z] and `twist` (6,).
     fn object_pose<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         self.quantities()?.object_pose(py)
     }
+    /// V (44) of the scenario's gains at this state (+ U_g - U_g-hat (63)) [J].
     fn lyapunov(&self) -> PyResult<f64> {
         Ok(self.quantities()?.lyapunov())
     }
+    /// The scenario's law: `kp` (12), `kd` (n), `sigma` (6), `gravity_compensation`,
+    /// `object_mass_estimate`, `object_mass`, `g` (3), `h_int_measured` (6).
     fn law<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         self.quantities()?.law(py)
     }
