@@ -1043,6 +1043,23 @@ impl NativeSimulation {
 
 #[pymethods]
 impl NativeSimulation {
+    /// The user's law to Python's garbage collector: a law that refers back to its
+    /// simulation makes a cycle that is collected only if the collector sees this edge.
+    fn __traverse__(&self, visit: pyo3::PyVisit<'_>) -> Result<(), pyo3::PyTraverseError> {
+        match &self.law {
+            Some(UserLaw::Continuous(l)) => visit.call(&l.f),
+            Some(UserLaw::Held(h)) => visit.call(&h.law.f),
+            None => Ok(()),
+        }
+    }
+
+    /// Breaks the cycle: the simulation forgets its law (it cannot step afterwards).
+    fn __clear__(&mut self) {
+        if self.law.take().is_some() {
+            self.error = Some("its control law was cleared by the garbage collector".into());
+        }
+    }
+
     #[new]
     #[pyo3(signature = (json, law = None, controller_dt = None))]
     fn new(

@@ -59,3 +59,26 @@ def test_a_failed_simulation_says_so_and_refuses_to_go_on():
         sim.run_until(0.1)
     with pytest.raises(RuntimeError, match="failed earlier"):
         sim.step()
+
+
+def test_a_law_that_refers_to_its_simulation_is_collected():
+    # The cycle wrapper -> native simulation -> law -> wrapper is freed by the garbage
+    # collector (the native object reports its law through __traverse__).
+    import gc
+    import weakref
+
+    class Holder:
+        pass
+
+    h = Holder()
+
+    def law(ctx, holder=h):  # a default, not a closure cell: `del h` leaves it in place
+        return np.zeros(sum(ctx.n)) * len(holder.__dict__)
+
+    h.sim = coopsim.Simulation(coopsim.Scenario.preset("consistent"), controller=law)
+    del law
+    h.sim.step(2)
+    ref = weakref.ref(h)
+    del h
+    gc.collect()
+    assert ref() is None
