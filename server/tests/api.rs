@@ -100,6 +100,7 @@ async fn run_lifecycle_result_equals_cli_bit_for_bit() {
             &svg[..200.min(svg.len())]
         );
         assert!(svg.matches("<polyline").count() >= 1, "{kind} has no curve");
+        assert_drawn(&svg, kind);
     }
 
     // Listing, filtering, paging.
@@ -267,9 +268,18 @@ async fn grid_sweep_rows_equal_single_runs_and_aggregates_hold() {
         .map(|x| x["summary"]["lyapunov"].as_f64().unwrap())
         .collect();
     let max = col.iter().cloned().fold(f64::MIN, f64::max);
+    let min = col.iter().cloned().fold(f64::MAX, f64::min);
+    let mean = col.iter().sum::<f64>() / col.len() as f64;
     assert_eq!(agg["max"].as_f64().unwrap(), max);
-    assert!(agg["min"].as_f64().unwrap() <= agg["mean"].as_f64().unwrap());
-    assert!(agg["mean"].as_f64().unwrap() <= max);
+    assert_eq!(agg["min"].as_f64().unwrap(), min);
+    // The mean of six values, summed in any order: a few ulps.
+    const MEAN_ROUNDING: f64 = 1e-14;
+    let got = agg["mean"].as_f64().unwrap();
+    assert!(
+        (got - mean).abs() <= MEAN_ROUNDING * mean.abs(),
+        "mean {got} for {mean}"
+    );
+    assert!(min < max, "the swept parameters change V: {col:?}");
     // Sweep table as CSV and a sweep plot.
     let csv = s.text(&format!("/v1/jobs/{id}/series.csv")).await;
     assert_eq!(csv.lines().count(), 7);
@@ -281,6 +291,8 @@ async fn grid_sweep_rows_equal_single_runs_and_aggregates_hold() {
         .await
         .unwrap();
     assert_eq!(plot.status(), 200);
+    assert_eq!(plot.headers()["content-type"], "image/svg+xml");
+    assert_drawn(&plot.text().await.unwrap(), "sweep h_int_0");
     s.stop().await;
 }
 
@@ -750,4 +762,34 @@ async fn urdf_arms_run_on_the_server_like_on_the_command_line() {
     let (_, r) = s.get(&format!("/v1/jobs/{id}/result?series=false")).await;
     assert_eq!(r["arms"][1]["q0_source"], "inverse_kinematics");
     s.stop().await;
+}
+
+/// An SVG plot with its curves drawn: every polyline's points are finite numbers (a NaN
+/// series would still give a `<polyline`), and some line has two different points.
+#[track_caller]
+fn assert_drawn(svg: &str, what: &str) {
+    let mut moving = false;
+    for line in svg.split("<polyline").skip(1) {
+        let points = line
+            .split_once("points=\"")
+            .and_then(|(_, rest)| rest.split_once('"'))
+            .map_or_else(|| panic!("{what}: a polyline without points"), |(p, _)| p);
+        let xy: Vec<(f64, f64)> = points
+            .split_whitespace()
+            .map(|pair| {
+                let (x, y) = pair
+                    .split_once(',')
+                    .unwrap_or_else(|| panic!("{what}: point {pair:?}"));
+                let num = |v: &str| -> f64 {
+                    v.parse()
+                        .ok()
+                        .filter(|v: &f64| v.is_finite())
+                        .unwrap_or_else(|| panic!("{what}: coordinate {v:?}"))
+                };
+                (num(x), num(y))
+            })
+            .collect();
+        moving |= xy.windows(2).any(|w| w[0] != w[1]);
+    }
+    assert!(moving, "{what}: no curve has two different points");
 }

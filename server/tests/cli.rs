@@ -35,6 +35,7 @@ fn run_reproduces_a_reference_fixture_and_writes_out() {
     .unwrap();
     let got = result["summary"]["final"]["h_int"].as_array().unwrap();
     let want = fx["expected"]["final"]["h_int"].as_array().unwrap();
+    assert_eq!((got.len(), want.len()), (6, 6), "h_int has 6 entries");
     for (g, w) in got.iter().zip(want) {
         assert!((g.as_f64().unwrap() - w.as_f64().unwrap()).abs() < H_INT_TOL);
     }

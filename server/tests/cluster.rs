@@ -113,6 +113,23 @@ async fn stored_rows(url: &str, id: u64) -> f64 {
     row.get::<_, i64>(0) as f64
 }
 
+/// How many instances hold leases on items of job `id`.
+async fn running_owners(url: &str, id: u64) -> u32 {
+    let (client, conn) = tokio_postgres::connect(url, tokio_postgres::NoTls)
+        .await
+        .unwrap();
+    tokio::spawn(conn);
+    let job = i64::try_from(id).unwrap();
+    let row = client
+        .query_one(
+            "SELECT COUNT(DISTINCT owner) FROM work_items WHERE job = $1 AND state = 'running'",
+            &[&job],
+        )
+        .await
+        .unwrap();
+    u32::try_from(row.get::<_, i64>(0)).unwrap()
+}
+
 fn sweep_body(runs: usize, duration: f64) -> Value {
     let masses: Vec<f64> = (0..runs).map(|i| 2.5 + 0.002 * i as f64).collect();
     json!({"sweep": {
@@ -168,6 +185,7 @@ async fn three_instances_share_a_256_run_sweep_and_a_kill_9_loses_no_run() {
     let a_before = metric(&http, &bases[0], "coopsim_runs_total").await;
     let b_before = metric(&http, &bases[1], "coopsim_runs_total").await;
     let stored = stored_rows(&url, id).await;
+    let owners = running_owners(&url, id).await;
     c.child.kill().unwrap(); // SIGKILL: no shutdown code runs, its lease stays
     c.child.wait().unwrap();
     let j = wait(&http, &bases[1], id, terminal).await;
@@ -193,7 +211,18 @@ async fn three_instances_share_a_256_run_sweep_and_a_kill_9_loses_no_run() {
     );
     let takeovers = metric(&http, &bases[0], "coopsim_lease_takeovers_total").await
         + metric(&http, &bases[1], "coopsim_lease_takeovers_total").await;
-    eprintln!("runs: A {a_ran}, B {b_ran}, C {c_ran} (killed); takeovers {takeovers}");
+    eprintln!(
+        "runs: A {a_ran}, B {b_ran}, C {c_ran} (killed); takeovers {takeovers}; {owners} instances held leases when C froze"
+    );
+    // Three owners of running items after C froze: C held one, which only a takeover
+    // (after its lease expired) can have finished. (With fewer, C may have been between
+    // two claims: nothing to take over.)
+    if owners == 3 {
+        assert!(
+            takeovers >= 1.0,
+            "C's leased runs finished without a takeover"
+        );
+    }
     // The table is the one a single SQLite instance computes.
     let dir = tempfile::tempdir().unwrap();
     let solo = spawn(dir.path().join("solo.db").to_str().unwrap());

@@ -112,7 +112,8 @@ fn on_own_thread<T: Send + 'static>(
 /// timed). Status reads
 /// used to run inline on the executor on the one reader connection, which the result
 /// read held. The tight target (p99 < 50 ms) is measured by `scripts/bench-server.sh`;
-/// this asserts a looser bound (see `STATUS_P99_BOUND`).
+/// this asserts the ordering that the fix guarantees, which no machine's speed changes:
+/// the slow status reads (p99) are faster than a typical result read (the median).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn status_reads_do_not_wait_behind_large_result_reads() {
     let dir = tempfile::tempdir().unwrap();
@@ -130,8 +131,9 @@ async fn status_reads_do_not_wait_behind_large_result_reads() {
             on_own_thread(move || {
                 Box::pin(async move {
                     let http = reqwest::Client::new();
-                    let (mut reads, mut bytes) = (0, 0);
+                    let (mut reads, mut bytes) = (Vec::new(), 0);
                     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        let t0 = Instant::now();
                         bytes = http
                             .get(&url)
                             .send()
@@ -141,7 +143,7 @@ async fn status_reads_do_not_wait_behind_large_result_reads() {
                             .await
                             .unwrap()
                             .len();
-                        reads += 1;
+                        reads.push(t0.elapsed());
                     }
                     (reads, bytes)
                 })
@@ -170,32 +172,37 @@ async fn status_reads_do_not_wait_behind_large_result_reads() {
         .await
         .unwrap();
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let (mut reads, mut bytes) = (0, 0);
+    let (mut reads, mut bytes) = (Vec::new(), 0);
     for r in readers {
         let (n, b) = tokio::task::spawn_blocking(move || r.join().unwrap())
             .await
             .unwrap();
-        reads += n;
+        reads.extend(n);
         bytes = b;
     }
     assert!(bytes > 45_000_000, "the result is {bytes} bytes");
+    assert!(!reads.is_empty(), "no result read finished");
     took.sort();
+    reads.sort();
     let (p50, p99) = (took[100], took[197]);
+    let result_p50 = reads[reads.len() / 2];
     eprintln!(
-        "status reads behind {reads} result reads: p50 {p50:?}, p99 {p99:?}, max {:?}",
+        "status reads behind {} result reads (median {result_p50:?}): p50 {p50:?}, p99 {p99:?}, max {:?}",
+        reads.len(),
         took[199]
     );
+    // Queued behind a result read, a status read would take up to a whole result read.
     assert!(
-        p99 < STATUS_P99_BOUND,
-        "p99 of a status read behind result reads: {p99:?} (median {p50:?})"
+        p99 < result_p50,
+        "p99 of a status read behind result reads: {p99:?} (median {p50:?}), a result read's median {result_p50:?}"
     );
     s.stop().await;
 }
 
-/// See `status_reads_do_not_wait_behind_large_result_reads`: measured 19-28 ms here
-/// (p50 0.5-1 ms); before the fix 570-660 ms (p50 255 ms), every status read queued
-/// behind a result read on the one reader connection.
-const STATUS_P99_BOUND: Duration = Duration::from_millis(250);
+// `status_reads_do_not_wait_behind_large_result_reads`: p99 measured 19-28 ms here
+// (p50 0.5-1 ms); before the fix 570-660 ms (p50 255 ms), every status read queued
+// behind a result read on the one reader connection. The test asserts the ordering
+// (status p99 below a result read's median), not a wall-clock bound.
 /// Clients reading the large result at once.
 const READERS: usize = 3;
 
@@ -655,6 +662,21 @@ async fn pointer_indices_follow_rfc_6901() {
         .submit(&json!({"preset": "consistent", "overrides": {"/controller/sigma/1": 0.5, "/sim/duration": 0.1}}))
         .await;
     assert_eq!(s.wait_terminal(id).await["status"], "succeeded");
+    // The entry set is sigma[1] and only it: the run's final state is the one of the
+    // scenario with that entry changed, computed here, and differs from the preset's.
+    let (_, result) = s.get(&format!("/v1/jobs/{id}/result")).await;
+    let direct = |sigma_1: f64| {
+        let mut sc = coopsim_sim::presets::preset("consistent").unwrap().scenario;
+        sc.controller.sigma[1] = sigma_1;
+        sc.sim.duration = 0.1;
+        let r = coopsim_sim::Simulation::new(&sc)
+            .unwrap()
+            .run(&mut coopsim_sim::NoObserver)
+            .unwrap();
+        serde_json::to_value(r.summary.final_state).unwrap()
+    };
+    assert_eq!(result["summary"]["final"], direct(0.5));
+    assert_ne!(direct(0.5), direct(1.0), "sigma[1] changes the run");
     s.stop().await;
 }
 

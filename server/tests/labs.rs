@@ -487,14 +487,16 @@ fn the_token_is_never_logged() {
     rt.block_on(async {
         let http = reqwest::Client::new();
         let seed = labs::seed_of("ada");
-        for t in [TOKEN, WRONG] {
+        // The right token is let in (200; an empty class is a 422 of the body), the
+        // wrong one is not (401 on both routes).
+        for (t, variant, class) in [(TOKEN, 200, 422), (WRONG, 401, 401)] {
             let r = http
                 .get(format!("{url}/v1/labs/{LAB}/variants/{seed}"))
                 .bearer_auth(t)
                 .send()
                 .await
                 .unwrap();
-            assert!([200, 401].contains(&r.status().as_u16()));
+            assert_eq!(r.status().as_u16(), variant, "variant with {t:?}");
             let r = http
                 .post(format!("{url}/v1/labs/{LAB}/class"))
                 .bearer_auth(t)
@@ -502,7 +504,7 @@ fn the_token_is_never_logged() {
                 .send()
                 .await
                 .unwrap();
-            assert!([401, 422].contains(&r.status().as_u16()));
+            assert_eq!(r.status().as_u16(), class, "class with {t:?}");
         }
     });
     std::thread::sleep(Duration::from_millis(300));
