@@ -20,6 +20,7 @@ use coopsim_sim::dynamics::chain::{ChainAccel, ChainData, ChainModel};
 use coopsim_sim::dynamics::spatial::{ChainVec, Quat};
 use coopsim_sim::plot::{PlotKind, draw_run};
 use coopsim_sim::sim::closed_loop::{Evaluation, SimError, State};
+use coopsim_sim::sim::simulation::check_finite;
 use coopsim_sim::{Simulation, presets, sweep};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyUntypedArrayMethods};
@@ -982,12 +983,7 @@ impl NativeSimulation {
         {
             self.cstate.measure(ff, &self.eval.h_int, sim.dt, false);
         }
-        if !next.q.iter().chain(next.qd.iter()).all(|v| v.is_finite()) {
-            return Err(SimError::Diverged {
-                t,
-                what: "the joint positions or velocities became non-finite in the next step".into(),
-            });
-        }
+        check_finite(&next, t)?;
         self.x = next;
         self.n += 1;
         self.evaluate()

@@ -345,7 +345,7 @@ impl Simulation {
 }
 
 /// The error for a next state that is not finite (its time `t` is the last finite one).
-pub(crate) fn check_finite(next: &State, t: f64) -> Result<(), SimError> {
+pub fn check_finite(next: &State, t: f64) -> Result<(), SimError> {
     if next.q.iter().chain(next.qd.iter()).all(|v| v.is_finite()) {
         return Ok(());
     }
